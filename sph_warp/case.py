@@ -9,6 +9,7 @@ import dataclasses
 import math
 import os
 import tomllib
+import warnings
 
 import numpy as np
 
@@ -455,6 +456,15 @@ def _cross_check(case, ctx):
         pts = np.concatenate([b["points"] for b in case.bodies])[:, :dim]
         if np.any(pts < np.asarray(sim["domain"]["min"])) or np.any(pts > np.asarray(sim["domain"]["max"])):
             ctx.fail("simulation.domain", "does not contain all particles at the start")
+    if case.artificial_stress is not None:
+        # measured (docs/studies/stability_cpu): a free elastic plate with the artificial stress blows up after
+        # 1.4e4 steps with alpha = 0 and 4-5e4 steps with alpha = 0.05-0.5 (stable over 1e5 steps only with alpha = 1,
+        # which damps the vibration out); a stiff block (G ratio 1e5) under a soft disc gains 13x its energy in 9.6e4
+        # steps with alpha = 1
+        warnings.warn(f"{case.path}: [artificial_stress] does not conserve mechanical energy: over long runs "
+                      "(> 1e4 steps) it feeds a growing oscillation (the stability map's 1e5-step runs gain 13-140x their "
+                      "energy). Use it for short tension-dominated events and watch the energy balance (energy/total "
+                      "in the result)", stacklevel=3)
 
 
 def _voxel_body(case, b, i, ctx):

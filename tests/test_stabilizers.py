@@ -37,7 +37,9 @@ def test_artificial_stress_keeps_energy_balance(device):
     from test_dynamics import collision_case
 
     text = collision_case(alpha=0.05, beta=0.0).replace("[artificial_viscosity]", "[artificial_stress]\n\n[artificial_viscosity]")
-    sim = Simulation(parse_case(text, "collision.toml"), device=device)
+    with pytest.warns(UserWarning, match="collision.toml: .artificial_stress. does not conserve"):  # short: fine, but warned
+        case = parse_case(text, "collision.toml")
+    sim = Simulation(case, device=device)
     s = sim.solver
     s.initialize()
     e0 = s.diagnostics()["total"]

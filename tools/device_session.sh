@@ -39,8 +39,9 @@ correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 
       T ${T_HEAD:-130} python3 -m sph_warp.studies.head --out /tmp/head --device cuda:0 ${HEAD_ARGS:-} --quiet > "$out/head.txt" 2>&1
       cp /tmp/head/head_study.md /tmp/head/head_study.csv "$out/" 2>/dev/null ;;
     tradeoff)
-      python3 -m sph_warp.studies.tradeoff --out "$out/tradeoff" --device cuda:0 --max-minutes ${TRADEOFF_MIN:-8} ${TRADEOFF_ARGS:-} \
-        > "$out/tradeoff.txt" 2>&1 ;;
+      # (a folder of many files: it comes back as one archive, at most 8 files return from $OUT)
+      python3 -m sph_warp.studies.tradeoff --out /tmp/tradeoff_gpu --device cuda:0 --max-minutes ${TRADEOFF_MIN:-8} ${TRADEOFF_ARGS:-} \
+        > "$out/tradeoff.txt" 2>&1; tar -C /tmp -czf "$out/tradeoff_gpu.tar.gz" tradeoff_gpu ;;
   esac
   echo "== $part: $(( $(date +%s) - start )) s"
 done

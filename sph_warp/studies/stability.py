@@ -15,7 +15,9 @@ Sweeps (2D plane strain, so that the whole map runs in minutes on a GPU):
   cfl        the aluminium disc at 300 m/s, CFL 0.1 ... 1.0
              remedy: none in the solver: past the leap-frog limit the watchdog stops the run and says so
   tension    a bar pulled to 10 % strain: remedy: artificial stress (Gray, Monaghan & Swift 2001)
-  drift      a free elastic plate vibrating for 10^5 steps: long-time energy drift
+  drift      a free elastic plate vibrating for 10^5 steps: long-time energy drift, plain against artificial
+             stress, then the artificial stress with alpha = 0.05 against alpha = 1 (the stress feeds a growing
+             oscillation unless the viscosity damps it)
 
 Each run is classified: `stable` (reached the end, |energy drift| <= 2 %, closest particle pair >= 0.3 dx),
 `unstable` (reached the end but drifted or clumped), or `stopped` (the watchdog tripped; its reason is given).
@@ -26,6 +28,7 @@ import argparse
 import csv
 import os
 import time
+import warnings
 
 import numpy as np
 
@@ -164,12 +167,12 @@ velocity = [5.0, 0.0]
 """
 
 
-def vibrating_plate(precision="f64", steps=100_000, stress=False):
+def vibrating_plate(precision="f64", steps=100_000, stress=False, alpha=0.05):
     """A free plate with the velocity of its first longitudinal mode; a fixed step so that `steps` are taken."""
     dx = 0.5e-3
     c = np.sqrt((0.6e9 + 4.0 / 3.0 * 0.3e9) / 1000.0)
     dt = 0.2 * 1.3 * dx / c
-    return _head(steps * dt, 0.3, precision, 0.05, 0.0, extra=f"time_step = {dt}\nenergy_interval = {steps * dt / 10}") \
+    return _head(steps * dt, 0.3, precision, alpha, 0.0, extra=f"time_step = {dt}\nenergy_interval = {steps * dt / 10}") \
         + _remedies(stress) + f"""
 [materials.soft]
 density = 1000.0
@@ -209,7 +212,10 @@ def sweeps(smoke=False, precision="f64"):
         v[:, 0] = 2.0 * np.sin(np.pi * x[:, 0] / 20.0e-3 - 0.5 * np.pi)
         sim.state.v.assign(v)
 
-    out["drift"] = [(f"{steps} steps", steps, vibrating_plate(precision, steps), vibrating_plate(precision, steps, True), mode)]
+    # row 1: does the artificial stress spoil a long elastic run? row 2: the artificial stress with more viscosity
+    out["drift"] = [(f"{steps} steps", steps, vibrating_plate(precision, steps), vibrating_plate(precision, steps, True), mode),
+                    (f"{steps} steps, AS, alpha 0.05 / 1", steps, vibrating_plate(precision, steps, True),
+                     vibrating_plate(precision, steps, True, alpha=1.0), mode)]
     return out
 
 
@@ -240,7 +246,9 @@ def run_one(text, device, init=None, name="run", energy=True):
     from ..case import parse_case
     from ..simulation import Simulation
 
-    case = parse_case(text, f"<stability {name}>")
+    with warnings.catch_warnings():  # the map runs the artificial stress with little viscosity on purpose
+        warnings.simplefilter("ignore", UserWarning)
+        case = parse_case(text, f"<stability {name}>")
     t0 = time.perf_counter()
     sim = Simulation(case, device=device, keep_last_good=False)
     if init is not None:
