@@ -116,6 +116,11 @@ def cmd_run(args):
         close_observers(observers, args.quiet)
     wall = time.perf_counter() - t0
     _say(f"sph-warp: done, {result.steps} steps, {result.frames} frames in {wall:.1f} s -> {result.path}", args.quiet)
+    e0, e1 = result.energy
+    if e0 > 0.0:
+        # the balance closes to < 1 % in a sound run; boundary work (clamps, prescribed wall motion) also changes it
+        unit = "J" if case.dim == 3 else "J/m"
+        _say(f"sph-warp: energy balance: total {e0:.6g} {unit} -> {e1:.6g} {unit} ({(e1 - e0) / e0:+.2%})", args.quiet)
     return EXIT_OK
 
 

@@ -72,8 +72,9 @@ class Interrupted(Exception):
 
 
 class RunResult:
-    def __init__(self, path, status, steps, wall_time, frames, checkpoint=None):
+    def __init__(self, path, status, steps, wall_time, frames, checkpoint=None, energy=None):
         self.path = path
+        self.energy = energy  # (total at the start of this run [J], total at its end [J]) (per metre in 2D)
         self.status = status
         self.steps = steps
         self.wall_time = wall_time
@@ -247,8 +248,9 @@ class Simulation:
                 writer.write_frame(0.0, 0, self.frame_fields(diag_done=True))
                 self._keep_good()
             else:
-                solver.diagnostics()
+                diag = solver.diagnostics()
                 self._keep_good()
+            e_start = e_end = diag["total"]
             for obs in observers:
                 obs(self)
             steps_per_call = 64
@@ -286,6 +288,7 @@ class Simulation:
                     raise self._unstable(writer, {"code": 1, "reason": "non-finite energy", "particle": -1,
                                                   "step": solver.step, "time": solver.time})
                 writer.append_energy(diag, solver.step)
+                e_end = diag["total"]
                 writer.append_probes(self.probe_values())
                 if is_frame:
                     writer.write_frame(solver.time, solver.step, self.frame_fields(diag_done=True))
@@ -306,7 +309,7 @@ class Simulation:
             writer.close(status)
         wall = time.perf_counter() - t_wall
         return RunResult(path, status, solver.step, wall, len(writer.frames),
-                         checkpoint=ckpt_path if checkpoint_every else None)
+                         checkpoint=ckpt_path if checkpoint_every else None, energy=(e_start, e_end))
 
     # ------------------------------------------------------------------ signals and failures
     def _install_sigint(self):

@@ -1,6 +1,7 @@
 """Command line: bad input gives exit code 2 naming file and key and writes nothing; the quickstart runs."""
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -154,6 +155,12 @@ def test_quickstart_runs_under_two_minutes(tmp_path, root, device):
         assert e.shape[0] == 101 and e[-1, 0] == pytest.approx(4.0e-5)
         total = e[:, cols.index("total")]
         assert abs(total[-1] - total[0]) < 0.01 * total[0]
+        # the run's last line states that balance
+        m = re.search(r"energy balance: total (\S+) J -> (\S+) J \(([-+]\d+\.\d+)%\)", r.stdout + r.stderr)
+        assert m, r.stdout + r.stderr
+        assert float(m.group(1)) == pytest.approx(total[0], rel=1e-5)
+        assert float(m.group(2)) == pytest.approx(total[-1], rel=1e-5)
+        assert float(m.group(3)) == pytest.approx(100.0 * (total[-1] / total[0] - 1.0), abs=0.006)
         # the sphere yielded on impact and bounced off the wall
         assert np.max(last["plastic_strain"][:]) > 0.01
         assert e[-1, cols.index("momentum_z")] > 0.0
