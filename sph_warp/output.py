@@ -10,7 +10,9 @@ A run writes, in its output folder:
 
 No file is ever modified in place: each frame file and each new version of the index is written to a temporary
 name and renamed over the old one (atomic on POSIX), so a SIGKILL at any moment leaves the previous consistent
-index and every frame written before it. Keep the index and the frames folder together when copying results.
+index and every frame written before it. The index is rewritten with every frame and checkpoint, and for energy and
+probe rows at most every INDEX_EVERY = 2 s of wall time (after a SIGKILL the last seconds of rows may be missing,
+never a frame). Keep the index and the frames folder together when copying results.
 
 Layout:
   attributes        case (the case file's text), case_path, case_name, version, device, precision, dimension,
@@ -37,6 +39,7 @@ import datetime
 import os
 import shutil
 import tempfile
+import time
 
 import h5py
 import numpy as np
@@ -45,6 +48,7 @@ from . import __version__
 from .errors import InputError
 
 __all__ = ["ResultWriter", "ENERGY_COLUMNS", "FRAME_FIELDS", "write_xdmf", "open_result", "atomic_h5"]
+INDEX_EVERY = 2.0  # [s] of wall time: the most often energy and probe rows alone rewrite the index
 
 ENERGY_COLUMNS = (
     "time",
@@ -150,6 +154,7 @@ class ResultWriter:
         self.status = "running"
         self._last_impulse = np.zeros((max(self.n_walls, 1), 3))
         self._last_time = 0.0
+        self._index_time = -np.inf  # wall time of the last index write
         self.attrs = {
             "case": case.text,
             "case_path": os.path.abspath(case.path) if os.path.exists(case.path) else case.path,
@@ -245,14 +250,14 @@ class ResultWriter:
             pos = np.asarray(diag.get("wall_position", np.zeros((self.n_walls, 3)))).reshape(self.n_walls, 3)
             vel = np.asarray(diag.get("wall_velocity", np.zeros((self.n_walls, 3)))).reshape(self.n_walls, 3)
             self.motion.append([diag["time"], *np.concatenate([pos, vel], axis=1).ravel()])
-        self._write_index()
+        self._maybe_write_index()
 
     def append_probes(self, rows):
         """Append one row per probe: {name: (time [s], p mean, p min, p max, von Mises mean, max [Pa])}."""
         for name, row in rows.items():
             self.probes[name].append(list(row))
         if rows:
-            self._write_index()
+            self._maybe_write_index()
 
     def write_diagnosis(self, info, fields=None):
         self.diagnosis = dict(info)
@@ -266,7 +271,19 @@ class ResultWriter:
         self.status = status
         self._write_index()
 
-    def _write_index(self):
+    def flush(self):
+        """Rewrite the index now (before a checkpoint: the result then holds every row up to its time)."""
+        self._write_index(xdmf=False)
+
+    def _maybe_write_index(self):
+        # energy and probe rows: the index (which grows with them) is rewritten at most every INDEX_EVERY seconds
+        # of wall time, so long runs with many rows do not spend their time rewriting it; frames, diagnoses,
+        # checkpoints and the end of the run always rewrite it
+        if time.monotonic() - self._index_time >= INDEX_EVERY:
+            self._write_index(xdmf=False)
+
+    def _write_index(self, xdmf=True):
+        self._index_time = time.monotonic()
         with atomic_h5(self.path) as f:
             for k, v in self.attrs.items():
                 f.attrs[k] = v
@@ -306,7 +323,7 @@ class ResultWriter:
                         g.attrs[k] = _attr(v)
                 if os.path.exists(os.path.join(self.frames_dir, "diagnosis.h5")):
                     g["state"] = h5py.ExternalLink(f"{self.frames_rel}/diagnosis.h5", "/")
-        if self.frames:
+        if self.frames and xdmf:
             write_xdmf(self.xdmf_path, self.frames_rel, self.frames, self._frame_meta())
 
     def _frame_meta(self):

@@ -293,6 +293,7 @@ class Simulation:
                 if is_frame:
                     writer.write_frame(solver.time, solver.step, self.frame_fields(diag_done=True))
                 if is_ckpt:
+                    writer.flush()  # first the rows up to now, then the checkpoint that a restart continues from
                     write_checkpoint(ckpt_path, self, checkpoint_every, (writer._last_time, writer._last_impulse))
                 self._keep_good()
             status = "done"
@@ -330,6 +331,7 @@ class Simulation:
             signal.signal(signal.SIGINT, old)
 
     def _interrupt(self, writer, ckpt_path, checkpoint_every):
+        writer.flush()
         write_checkpoint(ckpt_path, self, checkpoint_every, (writer._last_time, writer._last_impulse))
         return Interrupted(ckpt_path, self.solver.time)
 

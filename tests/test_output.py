@@ -58,3 +58,29 @@ def test_hdf5_layout_and_xdmf_in_pyvista(tmp_path, device):
     for name in ("v", "rho", "pressure", "von_mises", "plastic_strain", "material_id"):
         assert name in grid.array_names
     np.testing.assert_allclose(np.asarray(grid.points), x, rtol=1e-6)
+
+
+def test_energy_rows_do_not_rewrite_the_index_each_time(tmp_path, device):
+    """Energy rows alone rewrite the index at most every INDEX_EVERY seconds (it grows with them: rewriting it per
+    row made long runs quadratic); flush (before a checkpoint) and close write every row."""
+    from sph_warp import output
+
+    sim = Simulation(parse_case(CASE, "plate.toml"), device=device)
+    sim.solver.initialize()
+    d = sim.solver.diagnostics()
+    w = output.ResultWriter(tmp_path / "plate.h5", sim.case, sim.model, device)
+    w.write_frame(0.0, 0, sim.frame_fields(diag_done=True))
+    for k in range(50):
+        d["time"] = k * 1.0e-7
+        w.append_energy(d, k)
+    with h5py.File(tmp_path / "plate.h5") as f:
+        on_disk = f["energy"].shape[0]
+    assert on_disk < 50  # the frame has just written the index: these rows wait (up to 2 s)
+    w.flush()
+    with h5py.File(tmp_path / "plate.h5") as f:
+        assert f["energy"].shape[0] == 50
+    w.append_energy(d, 50)
+    w.close()
+    with h5py.File(tmp_path / "plate.h5") as f:
+        assert f["energy"].shape[0] == 51 and f.attrs["status"] == "done"
+        assert len(f["frames"]) == 1
