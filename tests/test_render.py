@@ -367,5 +367,5 @@ def test_core_imports_without_optional_packages():
             "import sph_warp.render, sph_warp.movie, sph_warp.render_cli, sph_warp.render_bench; print('ok')")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
-                         env=dict(os.environ, PYTHONPATH=root))
+                         env=dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))))
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -9,8 +9,8 @@ from sph_warp.simulation import Simulation
 from sph_warp.studies.stability import tension_bar  # the same pulled bar the stability map uses
 
 
-def min_pair_distance(x, R):
-    nl = neighbour_list(x, R, dim=2)
+def min_pair_distance(x, R, device):
+    nl = neighbour_list(x, R, dim=2, device=device)
     return min(float(np.min(np.linalg.norm(x[nl.of(i)] - x[i], axis=1))) for i in range(len(x)) if nl.counts[i])
 
 
@@ -26,7 +26,7 @@ def test_artificial_stress_removes_tensile_clumping(device):
         x = sim.state.x.numpy()
         strain = (x[:, 0].max() - x[:, 0].min()) / 39.0e-3 - 1.0
         assert strain == pytest.approx(0.10, abs=0.01)
-        out[on] = min_pair_distance(x, 3.0e-3) / 1.0e-3
+        out[on] = min_pair_distance(x, 3.0e-3, device) / 1.0e-3
     assert out[False] < 0.4  # clumped: pairs at less than 0.4 dx
     assert out[True] > 0.75  # regular
 

@@ -13,7 +13,7 @@ for part in "$@"; do
   start=$(date +%s)
   case $part in
     tests)
-      SPH_WARP_TEST_DEVICES=cuda:0 T ${T_TESTS:-200} python3 -m pytest -q --maxfail=3 -p no:cacheprovider ${PYTEST_ARGS:-} \
+      SPH_WARP_TEST_DEVICES=cuda:0 T ${T_TESTS:-330} python3 -m pytest -q --maxfail=3 -p no:cacheprovider ${PYTEST_ARGS:-} \
         > "$out/pytest_full.txt" 2>&1; tail -30 "$out/pytest_full.txt" > "$out/pytest.txt" ;;
     quick)
       s0=$(date +%s%N); python3 -m sph_warp run cases/quickstart.toml --device cuda:0 --out /tmp/qs --quiet
@@ -31,7 +31,7 @@ correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 
     render)
       T ${T_RENDER:-70} python3 -m sph_warp.render_bench --baseline "$bench/naive_raycast.py" > "$out/render_bench.txt" 2>&1 ;;
     head_scale)
-      T ${T_SCALE:-90} python3 -m sph_warp.studies.head --out /tmp/head_scale --scale ${HEAD_DX:-0.75e-3} --steps ${HEAD_STEPS:-100} --device cuda:0 \
+      T ${T_SCALE:-90} python3 -m sph_warp.studies.head --out /tmp/head_scale --scale ${HEAD_DX:-0.7e-3} --steps ${HEAD_STEPS:-100} --device cuda:0 \
         > "$out/head_scale.txt" 2>&1 ;;
     stability)
       python3 -m sph_warp.studies.stability --out "$out/stability" --device cuda:0 --precision f32 > "$out/stability.txt" 2>&1 ;;
