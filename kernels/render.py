@@ -552,7 +552,7 @@ def make_raycast_kernel(shading, skip_empty, module):
     premultiplied when the background is black). Shading (optional): headlight Blinn-Phong,
     min(rgb (ka + kd |n.l|) + ks |n.l|^p, 1), with n along the gradient of the extinction density
     o(f) min(S1, 1) (so body surfaces and transfer-function edges are lit), from central differences
-    (`sample_grad`).
+    (`sample_grad`), evaluated only at samples with a non-zero extinction.
     """
     f = _make_sampling(module)
     B = BRICK
@@ -572,10 +572,7 @@ def make_raycast_kernel(shading, skip_empty, module):
         col: wp.vec3,
         A: float,
     ):
-        if wp.static(shading):
-            s, gx, gy, gz = f.sample_grad(sums, g, dims)
-        else:
-            s = f.sample(sums, g, dims)
+        s = f.sample(sums, g, dims)
         den = s[1]
         if den > DEN_EPS:
             v = s[0] / den
@@ -586,6 +583,9 @@ def make_raycast_kernel(shading, skip_empty, module):
                 alpha = 1.0 - wp.exp(-kap * step)
                 rgb = wp.vec3(c[0], c[1], c[2])
                 if wp.static(shading):
+                    # the gradient (24 more nodes) only for samples that show: most samples of a ray are empty
+                    # or transparent; sample_grad's value equals `s` (same interpolation order)
+                    s2, gx, gy, gz = f.sample_grad(sums, g, dims)
                     gnum = wp.vec3(gx[0], gy[0], gz[0])
                     gden = wp.vec3(gx[1], gy[1], gz[1])
                     gv = (gnum - v * gden) / den
