@@ -103,3 +103,42 @@ region = {{ type = "rectangle", min = [-1.0, -1.0], max = [1.0, 1.0] }}
         expected = delta * h * cs * (rho0 / rho * lap - 2.0 * rho0 * grad2 / rho**2)
         assert np.all(np.abs(expected[inner]) > 0.0)
         np.testing.assert_allclose(rate[inner], expected[inner], rtol=0.03)
+
+
+def test_artificial_stress_pumps_energy_into_a_free_vibration(device):
+    """Documents a defect of the Gray-Monaghan-Swift term (the reason a case that uses it warns): its force is not
+    the gradient of a potential, so on a free elastic plate without viscosity it feeds the motion from the internal
+    energy (single particles' specific internal energy goes negative) until the run blows up, within 1.6e4 steps
+    (CPU f64: kinetic energy x13 at 1.2e4 steps, non-finite by 1.4e4). The same plate without it and without
+    viscosity drifts slowly (+8 % over the 1.6e4 steps, growing about linearly) but does not blow up. With
+    alpha = 0.05 the plain plate keeps its energy to 1e-3 over 1e5 steps and the term still blows it up after 5e4
+    (the stability map's drift rows)."""
+    import warnings
+
+    from sph_warp.studies.stability import sweeps, vibrating_plate
+
+    mode = sweeps(smoke=True)["drift"][0][4]  # the plate's first longitudinal mode as initial velocity
+    steps = 16_000
+    out = {}
+    for on in (False, True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            sim = Simulation(parse_case(vibrating_plate("f64", steps, stress=on, alpha=0.0), "plate.toml"), device=device)
+        mode(sim)
+        s = sim.solver
+        s.initialize()
+        e0 = s.diagnostics()["total"]
+        end = sim.case.simulation["end_time"]
+        worst, e_min = 0.0, 0.0
+        for k in range(1, 9):
+            s.advance(end * k / 8)
+            total = s.diagnostics()["total"]
+            if s.trip() is not None or not np.isfinite(total):
+                worst = np.inf
+                break
+            worst = max(worst, abs(total - e0) / e0)
+            e_min = min(e_min, float(sim.state.e.numpy().min()))
+        out[on] = (worst, e_min)
+    assert out[False][0] < 0.1  # no blow-up (a slow drift: +8 % measured)
+    assert out[True][0] > 10.0  # blown up: the defect
+    assert out[True][1] < -1.0  # fed from the internal energy [J/kg]; a strain energy cannot be negative
