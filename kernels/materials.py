@@ -13,8 +13,10 @@ Each is written p = A(rho) + B(rho) e so that the internal energy update can be 
 Plasticity: von Mises (J2) yield with linear isotropic hardening, sigma_y = Y0 + H eps_p, by radial return
 (incremental theory, the 3D form of seed 000 section 2.1.3 eqs (24)-(26)).
 
-This file imports nothing but Warp.
+This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -140,10 +142,7 @@ def make_material_funcs(cfg, tensor, module):
             return s_new, dep, (sy + real(0.5) * H * dep) * dep
         return s, real(0.0), real(0.0)
 
-    class F:
-        pass
-
-    f = F()
-    f.eos_terms = eos_terms
-    f.radial_return = radial_return
-    return f
+    return SimpleNamespace(
+        eos_terms=eos_terms,
+        radial_return=radial_return,
+    )

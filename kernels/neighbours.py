@@ -2,8 +2,10 @@
 
 The solver queries the hash grid on the fly inside its kernels; these kernels materialise neighbour lists
 (compressed rows) for the derivative operators, the renderer and the tests. A query returns candidates:
-the distance is always re-checked. This file imports nothing but Warp.
+the distance is always re-checked. This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -47,13 +49,10 @@ def make_neighbour_kernels(real, module):
                     nbr[k] = j
                     k += 1
 
-    class N:
-        pass
-
-    n = N()
-    n.count_neighbours = count_neighbours
-    n.fill_neighbours = fill_neighbours
-    return n
+    return SimpleNamespace(
+        count_neighbours=count_neighbours,
+        fill_neighbours=fill_neighbours,
+    )
 
 
 def make_interpolation_kernels(kind, dim, real, module):
@@ -94,9 +93,6 @@ def make_interpolation_kernels(kind, dim, real, module):
                 acc = acc / wsum
         out[q] = acc
 
-    class I:
-        pass
-
-    i = I()
-    i.interpolate = interpolate
-    return i
+    return SimpleNamespace(
+        interpolate=interpolate,
+    )

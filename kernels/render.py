@@ -52,8 +52,10 @@ and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped
 exactly zero opacity, skipping does not change the image. Early ray termination stops a ray once its
 opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
 
-This file imports nothing but Warp.
+This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -69,16 +71,6 @@ DEN_EPS = 1.0e-6
 
 BIG = 1.0e30
 """Initial value of the macro-cell minima (and minus that of the maxima)."""
-
-
-def _struct(**items):
-    class K:
-        pass
-
-    k = K()
-    for name, value in items.items():
-        setattr(k, name, value)
-    return k
 
 
 # ---------------------------------------------------------------------------------------------------- sampling
@@ -187,7 +179,7 @@ def _make_sampling(module):
     def to_u8(c: float):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
-    return _struct(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_scalar=sample_scalar,
+    return SimpleNamespace(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_scalar=sample_scalar,
                    classify=classify, to_u8=to_u8)
 
 
@@ -323,7 +315,7 @@ def make_splat_kernels(kind, dim, real, module):
                             if w > real(0.0):
                                 wp.atomic_add(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
 
-    return _struct(vec3=vec3, particle_volume=particle_volume, cast_int=cast_int, strided_sample=strided_sample,
+    return SimpleNamespace(vec3=vec3, particle_volume=particle_volume, cast_int=cast_int, strided_sample=strided_sample,
                    bounding_box=bounding_box, bin_values=bin_values, scatter=scatter, module=module)
 
 
@@ -528,7 +520,7 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return _struct(macro_from_nodes=macro_from_nodes, dilate=dilate, visibility=visibility, slice_image=slice_image,
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, visibility=visibility, slice_image=slice_image,
                    node_values=node_values, iso_field=iso_field, iso_vertices=iso_vertices,
                    orient_triangles=orient_triangles, module=module)
 

@@ -17,8 +17,10 @@ Conventions: grad_i W_ij = dW/dr(r_ij) (x_i - x_j)/r_ij. Stresses are Cauchy str
 sigma = s - p I with s deviatoric. In 2D (plane strain) positions and velocities carry z = 0; the stress
 tensor stays 3x3 so that sigma_zz != 0 as plane strain requires.
 
-This file imports nothing but Warp.
+This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -832,24 +834,21 @@ def make_solid_kernels(cfg):
         wp.atomic_add(totals, 7, mom[1])
         wp.atomic_add(totals, 8, mom[2])
 
-    class K:
-        pass
-
-    k = K()
-    k.vec3 = vec3
-    k.vec6 = vec6
-    k.strain_rate = strain_rate
-    k.stress_update = stress_update
-    k.material_point = material_point
-    k.constitutive_update = constitutive_update
-    k.momentum = momentum
-    k.begin_step = begin_step
-    k.reduce_time_step = reduce_time_step
-    k.finalize_step = finalize_step
-    k.integrate = integrate
-    k.diagnostics = diagnostics
-    k.bounding_box = bounding_box
-    k.move_walls = move_walls
-    k.probe_reduce = probe_reduce
-    k.module = module
-    return k
+    return SimpleNamespace(
+        vec3=vec3,
+        vec6=vec6,
+        strain_rate=strain_rate,
+        stress_update=stress_update,
+        material_point=material_point,
+        constitutive_update=constitutive_update,
+        momentum=momentum,
+        begin_step=begin_step,
+        reduce_time_step=reduce_time_step,
+        finalize_step=finalize_step,
+        integrate=integrate,
+        diagnostics=diagnostics,
+        bounding_box=bounding_box,
+        move_walls=move_walls,
+        probe_reduce=probe_reduce,
+        module=module,
+    )

@@ -1,8 +1,10 @@
 """Small tensor helpers shared by the device kernels: symmetric 3x3 tensors stored as 6-vectors.
 
 A symmetric tensor S is stored as (S_xx, S_yy, S_zz, S_xy, S_yz, S_zx). Stresses are always kept as full
-3D tensors, also in 2D (plane strain has sigma_zz != 0). This file imports nothing but Warp.
+3D tensors, also in 2D (plane strain has sigma_zz != 0). This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -40,17 +42,14 @@ def make_tensor_funcs(real, module):
         # equivalent stress sqrt(3/2 s:s) of a deviatoric tensor s
         return wp.sqrt(real(1.5) * sym_ddot(s, s))
 
-    class T:
-        pass
-
-    t = T()
-    t.vec6 = vec6
-    t.mat33 = mat33
-    t.sym_to_mat = sym_to_mat
-    t.mat_to_sym = mat_to_sym
-    t.sym_ddot = sym_ddot
-    t.von_mises = von_mises
-    return t
+    return SimpleNamespace(
+        vec6=vec6,
+        mat33=mat33,
+        sym_to_mat=sym_to_mat,
+        mat_to_sym=mat_to_sym,
+        sym_ddot=sym_ddot,
+        von_mises=von_mises,
+    )
 
 
 def make_inverse_or_identity(dim, real, module, min_rel_det):

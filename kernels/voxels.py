@@ -27,8 +27,10 @@ increases and always names a voxel of the same component with a smaller or equal
 (the host stops when `changed` stays 0) with every voxel labelled by the smallest flat index of its component. It
 needs no ordering between threads, so it is the same on the CPU and on CUDA. Voxels of class < 0 get label -1.
 
-This file imports nothing but Warp.
+This file imports nothing but Warp and the standard library.
 """
+
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -65,12 +67,9 @@ def make_haar_kernels(real, module):
                     acc += src[z, y, x]
         dst[k, j, i] = scale * acc
 
-    class H:
-        pass
-
-    h = H()
-    h.haar_approximation = haar_approximation
-    return h
+    return SimpleNamespace(
+        haar_approximation=haar_approximation,
+    )
 
 
 def make_window_kernels(real, module):
@@ -94,12 +93,9 @@ def make_window_kernels(real, module):
                     out = w + 1
         labels[p] = out
 
-    class W:
-        pass
-
-    w = W()
-    w.apply_windows = apply_windows
-    return w
+    return SimpleNamespace(
+        apply_windows=apply_windows,
+    )
 
 
 def make_ccl_kernels(connectivity, module):
@@ -197,13 +193,10 @@ def make_ccl_kernels(connectivity, module):
                 f = 1
         flag[p] = f
 
-    class C:
-        pass
-
-    k = C()
-    k.ccl_init = ccl_init
-    k.ccl_scan = ccl_scan
-    k.ccl_analyse = ccl_analyse
-    k.ccl_sizes = ccl_sizes
-    k.ccl_small = ccl_small
-    return k
+    return SimpleNamespace(
+        ccl_init=ccl_init,
+        ccl_scan=ccl_scan,
+        ccl_analyse=ccl_analyse,
+        ccl_sizes=ccl_sizes,
+        ccl_small=ccl_small,
+    )
