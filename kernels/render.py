@@ -180,7 +180,7 @@ def _make_sampling(module):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
     return SimpleNamespace(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_scalar=sample_scalar,
-                   classify=classify, to_u8=to_u8)
+                           classify=classify, to_u8=to_u8)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
@@ -316,7 +316,7 @@ def make_splat_kernels(kind, dim, real, module):
                                 wp.atomic_add(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
 
     return SimpleNamespace(vec3=vec3, particle_volume=particle_volume, cast_int=cast_int, strided_sample=strided_sample,
-                   bounding_box=bounding_box, bin_values=bin_values, scatter=scatter, module=module)
+                           bounding_box=bounding_box, bin_values=bin_values, scatter=scatter, module=module)
 
 
 # ---------------------------------------------------------------------------------------------------- grid side
@@ -520,9 +520,9 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, visibility=visibility, slice_image=slice_image,
-                   node_values=node_values, iso_field=iso_field, iso_vertices=iso_vertices,
-                   orient_triangles=orient_triangles, module=module)
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, visibility=visibility,
+                           slice_image=slice_image, node_values=node_values, iso_field=iso_field,
+                           iso_vertices=iso_vertices, orient_triangles=orient_triangles, module=module)
 
 
 # ---------------------------------------------------------------------------------------------------- ray caster
