@@ -550,6 +550,24 @@ def make_raycast_kernel(shading, skip_empty, module):
     B = BRICK
 
     @wp.func(module=module)
+    def dda_axis(m: int, o: float, dg: float, Bf: float):
+        """One axis of the macro-cell DDA: step direction, ray parameter of the first cell-boundary crossing and
+        the parameter between crossings, for a ray at grid coordinate o + dg t in macro cell m of Bf nodes
+        (0, BIG, BIG when the ray runs parallel to that axis's cell faces)."""
+        s = int(0)
+        t_next = float(BIG)
+        t_step = float(BIG)
+        if dg > 1.0e-20:
+            s = 1
+            t_next = (float(m + 1) * Bf - o) / dg
+            t_step = Bf / dg
+        elif dg < -1.0e-20:
+            s = -1
+            t_next = (float(m) * Bf - o) / dg
+            t_step = -Bf / dg
+        return s, t_next, t_step
+
+    @wp.func(module=module)
     def composite(
         sums: wp.array3d(dtype=wp.vec2f),
         dims: wp.vec3i,
@@ -654,39 +672,9 @@ def make_raycast_kernel(shading, skip_empty, module):
                 ma = wp.clamp(int(wp.floor(q[0] / Bf)), 0, mdims[0] - 1)
                 mb = wp.clamp(int(wp.floor(q[1] / Bf)), 0, mdims[1] - 1)
                 mc = wp.clamp(int(wp.floor(q[2] / Bf)), 0, mdims[2] - 1)
-                sa = int(0)
-                sb = int(0)
-                sc = int(0)
-                ta_next = float(BIG)
-                tb_next = float(BIG)
-                tc_next = float(BIG)
-                ta_step = float(BIG)
-                tb_step = float(BIG)
-                tc_step = float(BIG)
-                if dg[0] > 1.0e-20:
-                    sa = 1
-                    ta_next = (float(ma + 1) * Bf - o[0]) / dg[0]
-                    ta_step = Bf / dg[0]
-                elif dg[0] < -1.0e-20:
-                    sa = -1
-                    ta_next = (float(ma) * Bf - o[0]) / dg[0]
-                    ta_step = -Bf / dg[0]
-                if dg[1] > 1.0e-20:
-                    sb = 1
-                    tb_next = (float(mb + 1) * Bf - o[1]) / dg[1]
-                    tb_step = Bf / dg[1]
-                elif dg[1] < -1.0e-20:
-                    sb = -1
-                    tb_next = (float(mb) * Bf - o[1]) / dg[1]
-                    tb_step = -Bf / dg[1]
-                if dg[2] > 1.0e-20:
-                    sc = 1
-                    tc_next = (float(mc + 1) * Bf - o[2]) / dg[2]
-                    tc_step = Bf / dg[2]
-                elif dg[2] < -1.0e-20:
-                    sc = -1
-                    tc_next = (float(mc) * Bf - o[2]) / dg[2]
-                    tc_step = -Bf / dg[2]
+                sa, ta_next, ta_step = dda_axis(ma, o[0], dg[0], Bf)
+                sb, tb_next, tb_step = dda_axis(mb, o[1], dg[1], Bf)
+                sc, tc_next, tc_step = dda_axis(mc, o[2], dg[2], Bf)
                 k = int(0)
                 going = int(1)
                 while going != 0:
