@@ -115,16 +115,15 @@ def test_artificial_stress_pumps_energy_into_a_free_vibration(device):
     (the stability map's drift rows)."""
     import warnings
 
-    from sph_warp.studies.stability import sweeps, vibrating_plate
+    from sph_warp.studies.stability import plate_mode, vibrating_plate
 
-    mode = sweeps(smoke=True)["drift"][0][4]  # the plate's first longitudinal mode as initial velocity
     steps = 16_000
     out = {}
     for on in (False, True):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             sim = Simulation(parse_case(vibrating_plate("f64", steps, stress=on, alpha=0.0), "plate.toml"), device=device)
-        mode(sim)
+        plate_mode(sim)  # the first longitudinal mode as initial velocity
         s = sim.solver
         s.initialize()
         e0 = s.diagnostics()["total"]

@@ -32,7 +32,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["main", "sweeps", "run_one", "classify"]
+__all__ = ["main", "sweeps", "run_one", "classify", "plate_mode"]
 
 AL = """
 [materials.al]                 # aluminium: Mie-Grueneisen set commonly tabulated for Al alloys (rho0 2785, c0 5328,
@@ -187,6 +187,14 @@ spacing = {dx}
 """
 
 
+def plate_mode(sim):
+    """Initial velocity [m/s] of the vibrating plate's first longitudinal mode (amplitude 2 m/s)."""
+    x = sim.state.x.numpy()
+    v = np.zeros_like(x)
+    v[:, 0] = 2.0 * np.sin(np.pi * x[:, 0] / 20.0e-3 - 0.5 * np.pi)
+    sim.state.v.assign(v)
+
+
 def sweeps(smoke=False, precision="f64"):
     """{sweep: [(label, parameter, before_text, after_text, init)]}; init sets an initial velocity field."""
     out = {}
@@ -205,17 +213,11 @@ def sweeps(smoke=False, precision="f64"):
     out["tension"] = [("bar at 10 % strain", 0.1, tension_bar(False, precision), tension_bar(True, precision), None)]
     # (the pulled bar gains energy from its clamps: its drift is not judged, only the particle spacing)
     steps = 2000 if smoke else 100_000
-
-    def mode(sim):
-        x = sim.state.x.numpy()
-        v = np.zeros_like(x)
-        v[:, 0] = 2.0 * np.sin(np.pi * x[:, 0] / 20.0e-3 - 0.5 * np.pi)
-        sim.state.v.assign(v)
-
     # row 1: does the artificial stress spoil a long elastic run? row 2: the artificial stress with more viscosity
-    out["drift"] = [(f"{steps} steps", steps, vibrating_plate(precision, steps), vibrating_plate(precision, steps, True), mode),
+    out["drift"] = [(f"{steps} steps", steps, vibrating_plate(precision, steps), vibrating_plate(precision, steps, True),
+                     plate_mode),
                     (f"{steps} steps, AS, alpha 0.05 / 1", steps, vibrating_plate(precision, steps, True),
-                     vibrating_plate(precision, steps, True, alpha=1.0), mode)]
+                     vibrating_plate(precision, steps, True, alpha=1.0), plate_mode)]
     return out
 
 
