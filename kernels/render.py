@@ -149,6 +149,34 @@ def _make_sampling(module):
         return value, gx, gy, gz
 
     @wp.func(module=module)
+    def sample_cell(sums: wp.array3d(dtype=wp.vec2f), g: wp.vec3, dims: wp.vec3i):
+        """(S0, S1) at g and its exact gradient per node spacing, both of the trilinear interpolant of the
+        cell's 8 corners: no node beyond those that `sample` reads (the gradient is continuous inside a cell and
+        jumps across cell faces; it is exact for fields linear in x, y, z)."""
+        i0, i1, fx = axis_cell(g[0], dims[0])
+        j0, j1, fy = axis_cell(g[1], dims[1])
+        k0, k1, fz = axis_cell(g[2], dims[2])
+        c000 = sums[k0, j0, i0]
+        c100 = sums[k0, j0, i1]
+        c010 = sums[k0, j1, i0]
+        c110 = sums[k0, j1, i1]
+        c001 = sums[k1, j0, i0]
+        c101 = sums[k1, j0, i1]
+        c011 = sums[k1, j1, i0]
+        c111 = sums[k1, j1, i1]
+        x00 = wp.lerp(c000, c100, fx)
+        x10 = wp.lerp(c010, c110, fx)
+        x01 = wp.lerp(c001, c101, fx)
+        x11 = wp.lerp(c011, c111, fx)
+        y0 = wp.lerp(x00, x10, fy)
+        y1 = wp.lerp(x01, x11, fy)
+        value = wp.lerp(y0, y1, fz)
+        gz = y1 - y0
+        gy = wp.lerp(x10 - x00, x11 - x01, fz)
+        gx = wp.lerp(wp.lerp(c100 - c000, c110 - c010, fy), wp.lerp(c101 - c001, c111 - c011, fy), fz)
+        return value, gx, gy, gz
+
+    @wp.func(module=module)
     def sample_scalar(a: wp.array3d(dtype=float), g: wp.vec3, dims: wp.vec3i):
         i0, i1, fx = axis_cell(g[0], dims[0])
         j0, j1, fy = axis_cell(g[1], dims[1])
@@ -179,8 +207,8 @@ def _make_sampling(module):
     def to_u8(c: float):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
-    return SimpleNamespace(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_scalar=sample_scalar,
-                           classify=classify, to_u8=to_u8)
+    return SimpleNamespace(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_cell=sample_cell,
+                           sample_scalar=sample_scalar, classify=classify, to_u8=to_u8)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
@@ -541,13 +569,22 @@ def make_raycast_kernel(shading, skip_empty, module):
 
     until A >= termination; since every sample's colour lies in [0, 1], what the ray would still have added
     is at most 1 - termination per channel. The pixel is C + (1 - A) background, alpha A (uint8,
-    premultiplied when the background is black). Shading (optional): headlight Blinn-Phong,
+    premultiplied when the background is black).
+
+    `shading`: "none", "cell" or "central". Shading is a headlight Blinn-Phong,
     min(rgb (ka + kd |n.l|) + ks |n.l|^p, 1), with n along the gradient of the extinction density
-    o(f) min(S1, 1) (so body surfaces and transfer-function edges are lit), from central differences
-    (`sample_grad`), evaluated only at samples with a non-zero extinction.
+    o(f) min(S1, 1) (so body surfaces and transfer-function edges are lit), evaluated only at samples with a
+    non-zero extinction. "cell" takes the gradients of S0 and S1 from the same 8 nodes the sample reads (the
+    exact gradient of the trilinear interpolant, `sample_cell`): shading then costs arithmetic only, no
+    memory traffic. "central" takes them from central differences (`sample_grad`, 24 more nodes per shaded
+    sample): smoother highlights across cell faces, about 4x the memory reads where the volume shows.
     """
+    if shading not in ("none", "cell", "central"):
+        raise ValueError(f"shading must be 'none', 'cell' or 'central', got {shading!r}")
     f = _make_sampling(module)
     B = BRICK
+    lit = shading != "none"
+    central = shading == "central"
 
     @wp.func(module=module)
     def dda_axis(m: int, o: float, dg: float, Bf: float):
@@ -582,7 +619,14 @@ def make_raycast_kernel(shading, skip_empty, module):
         col: wp.vec3,
         A: float,
     ):
-        s = f.sample(sums, g, dims)
+        s = wp.vec2f()
+        gx = wp.vec2f()
+        gy = wp.vec2f()
+        gz = wp.vec2f()
+        if wp.static(lit and not central):
+            s, gx, gy, gz = f.sample_cell(sums, g, dims)
+        else:
+            s = f.sample(sums, g, dims)
         den = s[1]
         if den > DEN_EPS:
             v = s[0] / den
@@ -592,10 +636,11 @@ def make_raycast_kernel(shading, skip_empty, module):
             if kap > 0.0:
                 alpha = 1.0 - wp.exp(-kap * step)
                 rgb = wp.vec3(c[0], c[1], c[2])
-                if wp.static(shading):
-                    # the gradient (24 more nodes) only for samples that show: most samples of a ray are empty
-                    # or transparent; sample_grad's value equals `s` (same interpolation order)
-                    s2, gx, gy, gz = f.sample_grad(sums, g, dims)
+                if wp.static(lit):
+                    if wp.static(central):
+                        # the 24 outer nodes only for samples that show: most samples of a ray are empty or
+                        # transparent; sample_grad's value equals `s` (same interpolation order)
+                        s2, gx, gy, gz = f.sample_grad(sums, g, dims)
                     gnum = wp.vec3(gx[0], gy[0], gz[0])
                     gden = wp.vec3(gx[1], gy[1], gz[1])
                     gv = (gnum - v * gden) / den

@@ -32,7 +32,7 @@ import warp as wp
 
 import sph_warp
 from sph_warp.movie import FIELDS, FieldRenderer, FrameSettings, case_info, sim_fields
-from sph_warp.render import png_bytes
+from sph_warp.render import SHADING, png_bytes, shading_mode
 from sph_warp.simulation import default_device
 
 wp.config.log_level = wp.LOG_WARNING
@@ -133,7 +133,7 @@ if in_notebook and widgets is not None:
     opacity = widgets.FloatLogSlider(value=1.0, base=10, min=-1.5, max=1.5, step=0.05, description="opacity x")
     azimuth = widgets.FloatSlider(value=30.0, min=-180.0, max=180.0, step=1.0, description="azimuth")
     elevation = widgets.FloatSlider(value=20.0, min=-89.0, max=89.0, step=1.0, description="elevation")
-    shading = widgets.Checkbox(value=settings.shading, description="shading")
+    shading = widgets.Dropdown(options=list(SHADING), value=shading_mode(settings.shading), description="shading")
 
     def show(img):
         screen.value = png_bytes(img, level=1)  # fast zlib level: the frame rate is the ray caster's

@@ -26,7 +26,7 @@ import warp as wp
 from .errors import InputError
 from .kernels.render import BIG
 from .kernels.smoothing import KERNELS
-from .render import CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate, box_around
+from .render import CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate, box_around, shading_mode
 
 __all__ = ["FIELDS", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
            "default_range", "case_info", "check_field", "SAMPLE"]
@@ -61,7 +61,8 @@ class FrameSettings:
         frame 0's particle box (None: fitted to the particles); None is (30, 20, None).
     vrange: (vmin, vmax) in the field's units, or None for `default_range` of each frame.
     cmap, opacity, extinction: the transfer function (see TransferFunction; None: the field's defaults).
-    shading, step [voxels], termination: the ray caster (see VolumeRenderer.render).
+    shading ("cell", "central", "none" or a bool), step [voxels], termination: the ray caster (see
+        VolumeRenderer.render).
     bounds: 'follow' (each frame's particle box grown by `margin` times its size plus 2h), 'fixed' (frame
         0's box, grown the same way) or ((x, y, z), (x, y, z)) [m].
     background: RGB in [0, 1]. colorbar, timestamp: annotations.
@@ -76,7 +77,7 @@ class FrameSettings:
     cmap: str = None
     opacity: object = None
     extinction: float = None
-    shading: bool = True
+    shading: object = "cell"
     step: float = 0.5
     termination: float = 0.99
     bounds: object = "follow"
@@ -87,6 +88,7 @@ class FrameSettings:
 
     def __post_init__(self):
         check_field(self.field)
+        self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
 

@@ -33,6 +33,8 @@ __all__ = [
     "Camera",
     "TransferFunction",
     "VolumeRenderer",
+    "SHADING",
+    "shading_mode",
     "box_around",
     "Mesh",
     "save_mesh",
@@ -355,10 +357,26 @@ def _grid_kernels():
     return _CACHE["grid"]
 
 
+SHADING = ("none", "cell", "central")
+"""Gradient shading modes of the ray caster: off, the gradient of the trilinear cell (free of memory
+traffic; True means this), central differences (smoother, slower). See sph_warp.kernels.render."""
+
+
+def shading_mode(shading):
+    """The shading mode named by `shading`: True -> "cell", False/None -> "none", or one of SHADING."""
+    if shading is True:
+        return "cell"
+    if shading is False or shading is None:
+        return "none"
+    if shading not in SHADING:
+        raise ValueError(f"shading must be a bool or one of {', '.join(SHADING)}, got {shading!r}")
+    return shading
+
+
 def _raycast_kernel(shading, skip_empty):
-    key = ("raycast", bool(shading), bool(skip_empty))
+    key = ("raycast", shading_mode(shading), bool(skip_empty))
     if key not in _CACHE:
-        _CACHE[key] = make_raycast_kernel(bool(shading), bool(skip_empty), wp.get_module(_module_name(*key)))
+        _CACHE[key] = make_raycast_kernel(key[1], key[2], wp.get_module(_module_name(*key)))
     return _CACHE[key]
 
 
@@ -673,7 +691,9 @@ class VolumeRenderer:
 
         Args:
             camera: a Camera. tf: a TransferFunction.
-            shading: headlight Blinn-Phong from the gradient of the extinction density (compiled variant).
+            shading: headlight Blinn-Phong from the gradient of the extinction density (a compiled variant):
+                True or "cell" (the exact gradient of the trilinear cell: no extra memory reads), "central"
+                (central differences over 32 nodes: smoother highlights, slower), False or "none".
             step: sample spacing along the rays, in voxels (the image is independent of it up to sampling:
                 absorption is per unit length).
             termination: a ray stops once its opacity reaches this; the image changes by at most

@@ -32,12 +32,15 @@ def _add_view_arguments(p):
                    help="colour range in the field's units (default: von Mises 0..yield stress, else per frame)")
     p.add_argument("--bounds", default="follow", metavar="follow|fixed|X0,Y0,Z0,X1,Y1,Z1",
                    help="grid box: follow the particles (default), fixed at frame 0's box, or corners [m]")
-    p.add_argument("--no-shading", action="store_true", help="no gradient shading")
+    p.add_argument("--shading", default="cell", choices=("cell", "central", "none"),
+                   help="gradient shading: cell (the trilinear cell's own gradient, no extra memory reads; "
+                        "default), central (central differences: smoother highlights, slower), none")
+    p.add_argument("--no-shading", action="store_true", help="no gradient shading (same as --shading none)")
 
 
 def add_run_arguments(run_parser):
-    """Add --movie, --field, --every, --camera, --resolution, --image-size, --range, --bounds, --no-shading,
-    --fps to the `run` sub-parser."""
+    """Add --movie, --field, --every, --camera, --resolution, --image-size, --range, --bounds, --shading,
+    --no-shading, --fps to the `run` sub-parser."""
     g = run_parser.add_argument_group("movie (renders while the simulation runs; needs opencv-python-headless)")
     g.add_argument("--movie", default=None, metavar="PATH", help="write an mp4 of the rendered field")
     g.add_argument("--every", type=int, default=None, metavar="K",
@@ -119,7 +122,8 @@ def _settings(args):
     res = parse_resolution(args.resolution)
     w, h = parse_size(args.image_size)
     return dict(resolution=res, width=w, height=h, camera=parse_camera(args.camera),
-                vrange=parse_range(args.range), bounds=parse_bounds(args.bounds), shading=not args.no_shading)
+                vrange=parse_range(args.range), bounds=parse_bounds(args.bounds),
+                shading="none" if args.no_shading else args.shading)
 
 
 def make_observers(args, sim):

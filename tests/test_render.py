@@ -134,6 +134,32 @@ def test_early_termination_changes_the_image_by_less_than_its_threshold(device):
         print(f"termination {t}: max change {diff} of 255 (bound {(1 - t) * 255 + 1:.1f})")
 
 
+@pytest.mark.parametrize("mode", ["cell", "central"])
+def test_shading_normal_is_the_exact_gradient_of_a_linear_field(device, mode):
+    """For f = a.y (coverage 1, opacity a linear ramp) the extinction density's gradient is along a everywhere,
+    and both gradient modes are exact for linear fields: with a purely diffuse light (ka, kd, ks = 0.2, 0.8, 0)
+    every shaded sample is its flat colour times ka + kd |a.d| / |a| for its ray d, so each pixel of the shaded
+    image is that factor times the flat pixel, to uint8 rounding."""
+    a = np.array([0.3, -0.5, 0.8])
+    c = np.zeros(3)
+    r = VolumeRenderer(c - R, c + R, resolution=17, device=device)
+    r.load_volume(r.node_positions() @ a)
+    vmax = 1.1 * R * np.abs(a).sum()  # every value inside the ramp: d(opacity)/df > 0 at every sample
+    tf = TransferFunction("viridis", -vmax, vmax, opacity=np.linspace(0.0, 1.0, 256), extinction=40.0 / R)
+    cam = Camera.orbit(c, 25.0, 35.0, 3.0 * R, fov=60.0)
+    W, H = 32, 24
+    light = (0.2, 0.8, 0.0, 1.0)
+    flat = r.render(cam, tf, W, H, shading=False, termination=1.0).numpy().astype(float)
+    lit = r.render(cam, tf, W, H, shading=mode, termination=1.0, light=light).numpy().astype(float)
+    factor = 0.2 + 0.8 * np.abs(cam.rays(W, H) @ a) / np.linalg.norm(a)
+    shows = flat[..., 3] > 20
+    assert shows.sum() > 200 and np.ptp(factor[shows]) > 0.1  # many pixels, and the factor varies over them
+    np.testing.assert_array_equal(lit[..., 3], flat[..., 3])  # shading changes colours, not opacity
+    err = np.abs(lit[..., :3] - factor[..., None] * flat[..., :3])
+    assert err.max() <= 1.0 + 1e-9, err.max()  # |round(S C) - S round(C)| <= (1 + S) / 2
+    print(f"{mode}: max |shaded - factor * flat| = {err.max():.3f} of 255 over {shows.sum()} pixels")
+
+
 def test_empty_space_skipping_is_exact(device):
     """Skipping macro cells whose value range has zero opacity gives the same bytes as marching through them
     (the samples keep their places on the ray; a skipped cell contributes exactly zero opacity)."""
