@@ -9,7 +9,8 @@ gives its per-sample alpha 0.01 s at half-voxel steps; early termination at 0.98
 Two smoothing lengths per grid: h = dx (the baseline's stencil: support radius 2 voxels, the same particle-node
 pairs as its splat) and h = 1.3 (V/N)^(1/3) (what a simulation of these particles would use: the splat is an
 exact SPH interpolation, so its cost grows as (h/dx)^3). Splat times include the hash-grid build, clearing the
-grid and the macro cells; ray-cast times are shading off / on.
+grid and the macro cells; ray-cast times are shading off / on (the cell gradient, the default) / on with central
+differences.
 
 A live view (`--live-particles`, default 10^7): the ball splatted once with the simulation's h on a 512^3 grid,
 then camera moves (shaded ray cast and the copy of the image to the host), the rate a notebook or viewer gets
@@ -86,10 +87,10 @@ def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10):
     out = wp.empty((image, image, 4), dtype=wp.uint8, device=device)
     row = {"grid": n, "particles": npart, "image": image, "h_mode": h_mode, "h_over_dx": h / r.dx,
            "pairs_per_particle": 4.0 / 3.0 * math.pi * (2.0 * h / r.dx) ** 3, "splat_ms": t_splat * 1e3}
-    for shading in (False, True):
+    for name, shading in (("flat", "none"), ("shaded", "cell"), ("central", "central")):
         t = _timeit(lambda: r.render(cam, tf, image, image, shading=shading, termination=0.98, out=out), device,
                     2 * repeats)
-        row[f"raycast_{'shaded' if shading else 'flat'}_ms"] = t * 1e3
+        row[f"raycast_{name}_ms"] = t * 1e3
     t = _timeit(lambda: r.render(cam, tf, image, image, shading=False, termination=0.98, skip_empty=False, out=out),
                 device, repeats)
     row["raycast_flat_noskip_ms"] = t * 1e3
@@ -197,7 +198,7 @@ def main(argv=None):
     base = run_baseline(a.baseline) if a.baseline else {}
     rows = []
     print(f"{'grid':>6} {'h':>6} {'h/dx':>5} {'pairs':>7} {'splat ms':>9} {'flat ms':>8} {'shaded ms':>9} "
-          f"{'noskip ms':>9} {'FPS shaded':>10} {'FPS +splat':>10} {'vs naive':>22}", flush=True)
+          f"{'central ms':>10} {'noskip ms':>9} {'FPS shaded':>10} {'FPS +splat':>10} {'vs naive':>22}", flush=True)
     for n in grids:
         for mode in a.h_modes:
             r = bench_grid(n, npart, image, device, mode, repeats)
@@ -210,7 +211,8 @@ def main(argv=None):
             fps = 1e3 / r["raycast_shaded_ms"]
             both = 1e3 / (r["raycast_shaded_ms"] + r["splat_ms"])
             print(f"{n:>5}^3 {mode:>6} {r['h_over_dx']:>5.2f} {r['pairs_per_particle']:>7.0f} {r['splat_ms']:>9.3f} "
-                  f"{r['raycast_flat_ms']:>8.3f} {r['raycast_shaded_ms']:>9.3f} {r['raycast_flat_noskip_ms']:>9.3f} "
+                  f"{r['raycast_flat_ms']:>8.3f} {r['raycast_shaded_ms']:>9.3f} {r['raycast_central_ms']:>10.3f} "
+                  f"{r['raycast_flat_noskip_ms']:>9.3f} "
                   f"{fps:>10.0f} {both:>10.0f} {ratio:>22}", flush=True)
     live_n = a.live_particles if a.live_particles is not None else (10_000_000 if on_gpu else 20_000)
     if live_n > 0:
