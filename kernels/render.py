@@ -48,7 +48,8 @@ macro cell m reaches a node of the range [m'B, m'B + B] that cell m' reads only 
 each macro cell holds a conservative [min, max] of every value that trilinear sampling inside it can return,
 and max < min marks a cell no particle reaches. `visibility` turns this into a flag per macro cell for one
 transfer function (max opacity over the table entries in [min, max], from a precomputed range-max table),
-and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped cell would have contributed
+and the ray caster steps over flagged-off cells with a 3D DDA. The same dilated ranges say which nodes the
+next splat must clear (`clear_reached`): only those of reached macro cells can be non-zero. Because a skipped cell would have contributed
 exactly zero opacity, skipping does not change the image. Early ray termination stops a ray once its
 opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
 
@@ -290,8 +291,12 @@ def make_splat_kernels(kind, dim, real, module):
         b = wp.clamp(int(wp.floor(g[1] / real(B))), 0, mdims[1] - 1)
         c = wp.clamp(int(wp.floor(g[2] / real(B))), 0, mdims[2] - 1)
         v = wp.float32(f[i])
-        wp.atomic_min(mn, c, b, a, v)
-        wp.atomic_max(mx, c, b, a, v)
+        if wp.isfinite(v):
+            wp.atomic_min(mn, c, b, a, v)
+            wp.atomic_max(mx, c, b, a, v)
+        else:  # the particle still writes its nodes: its cell must count as reached (see clear_reached)
+            wp.atomic_min(mn, c, b, a, -BIG)
+            wp.atomic_max(mx, c, b, a, BIG)
 
     @wp.kernel(module=module)
     def scatter(
@@ -375,6 +380,37 @@ def make_grid_kernels(module):
                         hi_v = wp.max(hi_v, v)
         mn[c, b, a] = lo_v
         mx[c, b, a] = hi_v
+
+    @wp.kernel(module=module)
+    def clear_reached(
+        mn: wp.array3d(dtype=wp.float32),
+        mx: wp.array3d(dtype=wp.float32),
+        dims: wp.vec3i,
+        mdims: wp.vec3i,
+        # outputs
+        sums: wp.array3d(dtype=wp.vec2f),
+    ):
+        """Zero the nodes [mB, mB + B) of every macro cell m that the last splat reached (min <= max after
+        `dilate`; the last cell of an axis also owns the last node). Every node a particle writes lies in a
+        reached cell (see `dilate`), so this leaves the whole grid zero at a fraction of a full memset's
+        traffic when the bodies fill part of the box."""
+        c, b, a = wp.tid()
+        if mn[c, b, a] > mx[c, b, a]:
+            return
+        k1 = c * B + B
+        if c == mdims[2] - 1:
+            k1 = dims[2]
+        j1 = b * B + B
+        if b == mdims[1] - 1:
+            j1 = dims[1]
+        i1 = a * B + B
+        if a == mdims[0] - 1:
+            i1 = dims[0]
+        zero = wp.vec2f(0.0, 0.0)
+        for kk in range(c * B, k1):
+            for jj in range(b * B, j1):
+                for ii in range(a * B, i1):
+                    sums[kk, jj, ii] = zero
 
     @wp.kernel(module=module)
     def dilate(
@@ -548,8 +584,8 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, visibility=visibility,
-                           slice_image=slice_image, node_values=node_values, iso_field=iso_field,
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, clear_reached=clear_reached, dilate=dilate,
+                           visibility=visibility, slice_image=slice_image, node_values=node_values, iso_field=iso_field,
                            iso_vertices=iso_vertices, orient_triangles=orient_triangles, module=module)
 
 

@@ -522,6 +522,7 @@ class VolumeRenderer:
                 self.visible = wp.zeros(mshape, dtype=wp.uint8)
             self.macro_min.fill_(BIG)
             self.macro_max.fill_(-BIG)
+            self._zero_outside_reach = True  # all zero, and no macro cell reached
         self.dims = dims
         self.mdims = mdims
         self._version += 1
@@ -592,7 +593,7 @@ class VolumeRenderer:
             grid = self._hash_grid(real, h, x)
         dims, mdims = self._args()
         lo = k.vec3(*map(float, self.lo))
-        self.sums.zero_()
+        self._clear()
         self.macro_min.fill_(BIG)
         self.macro_max.fill_(-BIG)
         wp.launch(k.bin_values, dim=n, inputs=[x, values, lo, real(1.0 / self.dx), dims, mdims],
@@ -602,7 +603,19 @@ class VolumeRenderer:
         self._dilate(r)
         wp.launch(k.scatter, dim=n, inputs=[grid.id, x, volume, values, lo, real(self.dx), dims, real(h)],
                   outputs=[self.sums], device=self.device)
+        self._zero_outside_reach = True
         self._version += 1
+
+    def _clear(self):
+        """Zero the grid. After a splat only the nodes of the macro cells it reached can be non-zero (the
+        dilated ranges of the macro cells say which), so only those are cleared; otherwise (a loaded
+        volume) a full memset."""
+        if self._zero_outside_reach:
+            dims, mdims = self._args()
+            wp.launch(_grid_kernels().clear_reached, dim=self.macro_min.shape,
+                      inputs=[self.macro_min, self.macro_max, dims, mdims], outputs=[self.sums], device=self.device)
+        else:
+            self.sums.zero_()
 
     def _dilate(self, r):
         g = _grid_kernels()
@@ -633,6 +646,7 @@ class VolumeRenderer:
         dims, _ = self._args()
         wp.launch(g.macro_from_nodes, dim=self.macro_min.shape, inputs=[self.sums, dims],
                   outputs=[self.macro_min, self.macro_max], device=self.device)
+        self._zero_outside_reach = False  # nodes of unmarked cells may hold coverage below DEN_EPS
         self._version += 1
 
     # ------------------------------------------------------------------ reading the grid back
@@ -650,7 +664,7 @@ class VolumeRenderer:
     def value_range(self):
         """(min, max) of the values the grid can show (from the macro cells; (nan, nan) when empty)."""
         mn, mx = self.macro_min.numpy(), self.macro_max.numpy()
-        ok = mn <= mx
+        ok = (mn <= mx) & (mn > -0.5 * BIG) & (mx < 0.5 * BIG)  # (cells near non-finite values hold +-BIG)
         if not ok.any():
             return (math.nan, math.nan)
         return float(mn[ok].min()), float(mx[ok].max())

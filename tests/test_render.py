@@ -72,6 +72,46 @@ def test_splat_is_the_shepard_sph_interpolation(device):
     assert np.abs(v[cov > 1e-6] / 3.5e7 - 1.0).max() < 1e-5  # the same fp32 bound, relative
 
 
+def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
+    """A splat clears only the macro cells the previous one reached: splatting body A (with a non-finite
+    value and a particle outside the box), then body B, leaves the grid of a fresh renderer that splatted B
+    only; so does a splat after a loaded volume (which clears everything)."""
+    dx = 1.0e-3
+    h = 1.3 * dx
+    a = lattice_sphere(3.0e-3, dx, center=(-2.0e-3, 0.0, 0.0))
+    b = lattice_sphere(2.5e-3, dx, center=(3.0e-3, 1.0e-3, -1.0e-3))
+    lo, hi = np.array([-6e-3, -5e-3, -5e-3]), np.array([14e-3, 5e-3, 5e-3])
+
+    def arrays(p, f):
+        return (wp.array(p.astype(np.float32), dtype=wp.vec3, device=device),
+                wp.array(np.asarray(f, dtype=np.float32), dtype=wp.float32, device=device),
+                wp.full(len(p), dx**3, dtype=wp.float32, device=device))
+
+    fa = 1.0 + a[:, 1] / R
+    # a lone particle with a broken value writes NaN into its nodes: they must be cleared as well; and one
+    # outside the box, within reach of its face
+    a = np.vstack([a, [[12.0e-3, 0.0, 0.0]], [[-6.5e-3, 0.0, 0.0]]])
+    fa = np.append(fa, [np.nan, 2.0])
+    fb = 3.0 - b[:, 0] / R
+    used = VolumeRenderer(lo, hi, resolution=41, device=device)
+    used.splat(*arrays(a, fa), h)
+    assert np.isnan(used.sums.numpy()).any()
+    used.splat(*arrays(b, fb), h)
+    fresh = VolumeRenderer(lo, hi, resolution=41, device=device)
+    fresh.splat(*arrays(b, fb), h)
+    got, want = used.sums.numpy(), fresh.sums.numpy()
+    assert np.count_nonzero(want[..., 1]) > 1000 and np.count_nonzero(want[..., 1] == 0.0) > 1000
+    if wp.get_device(device).is_cpu:
+        np.testing.assert_array_equal(got, want)
+    else:  # float atomics add in any order on a GPU
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * np.abs(want).max())
+        np.testing.assert_array_equal(got == 0.0, want == 0.0)
+    assert used.value_range() == fresh.value_range()
+    used.load_volume(np.full(used.shape, 7.0), coverage=np.full(used.shape, 1e-9))  # below DEN_EPS everywhere
+    used.splat(*arrays(b, fb), h)
+    np.testing.assert_array_equal(used.sums.numpy() == 0.0, want == 0.0)
+
+
 # ---------------------------------------------------------------------------------------------------- ray caster
 def test_uniform_sphere_renders_its_optical_depth(device):
     """A sphere of radius R and uniform extinction kappa [1/m] renders to alpha = 1 - exp(-kappa 2 sqrt(R^2 - b^2))
