@@ -36,7 +36,7 @@ import time
 import numpy as np
 import warp as wp
 
-__all__ = ["ball", "bench_grid", "bench_live", "bench_render_vs_step", "run_baseline", "main"]
+__all__ = ["ball", "bench_grid", "splat_phases", "bench_live", "bench_render_vs_step", "run_baseline", "main"]
 
 
 def ball(npart, seed=0):
@@ -82,11 +82,13 @@ def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10):
     fa = wp.array(f, dtype=wp.float32, device=device)
     va = wp.full(npart, vol_each, dtype=wp.float32, device=device)
     t_splat = _timeit(lambda: r.splat(xa, fa, va, h), device, repeats)
+    phases = splat_phases(lambda: r.splat(xa, fa, va, h), device)
     tf = _baseline_tf(r.dx)
     cam = Camera.look_at((0.5, 0.5, -1.2), (0.5, 0.5, 0.0), up=(0.0, 1.0, 0.0), fov=2.0 * math.degrees(math.atan(0.5)))
     out = wp.empty((image, image, 4), dtype=wp.uint8, device=device)
     row = {"grid": n, "particles": npart, "image": image, "h_mode": h_mode, "h_over_dx": h / r.dx,
-           "pairs_per_particle": 4.0 / 3.0 * math.pi * (2.0 * h / r.dx) ** 3, "splat_ms": t_splat * 1e3}
+           "pairs_per_particle": 4.0 / 3.0 * math.pi * (2.0 * h / r.dx) ** 3, "splat_ms": t_splat * 1e3,
+           "splat_phases_ms": phases}
     for name, shading in (("flat", "none"), ("shaded", "cell"), ("central", "central")):
         t = _timeit(lambda: r.render(cam, tf, image, image, shading=shading, termination=0.98, out=out), device,
                     2 * repeats)
@@ -96,6 +98,26 @@ def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10):
     row["raycast_flat_noskip_ms"] = t * 1e3
     row["mean_alpha"] = float(out.numpy()[..., 3].mean() / 255.0)
     return row
+
+
+def splat_phases(fn, device):
+    """Device time [ms] of each kernel, memset and copy of one call of fn, summed by name (Warp's activity
+    timing, CUDA only; {} on a CPU). The sum is below the wall time by the launch gaps."""
+    if not wp.get_device(device).is_cuda:
+        return {}
+    fn()
+    try:
+        wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+        fn()
+        results = wp.timing_end()
+    except Exception as e:  # the breakdown is a diagnostic: never lose the benchmark for it
+        print(f"(no splat breakdown: {e})", file=sys.stderr)
+        return {}
+    out = {}
+    for t in results:
+        name = t.name.split("(")[0].strip()
+        out[name] = out.get(name, 0.0) + t.elapsed
+    return out
 
 
 def bench_live(npart, n, image, device, moves=20):
@@ -214,6 +236,10 @@ def main(argv=None):
                   f"{r['raycast_flat_ms']:>8.3f} {r['raycast_shaded_ms']:>9.3f} {r['raycast_central_ms']:>10.3f} "
                   f"{r['raycast_flat_noskip_ms']:>9.3f} "
                   f"{fps:>10.0f} {both:>10.0f} {ratio:>22}", flush=True)
+            if r["splat_phases_ms"]:
+                print("        splat phases [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                                         sorted(r["splat_phases_ms"].items(), key=lambda e: -e[1])),
+                      flush=True)
     live_n = a.live_particles if a.live_particles is not None else (10_000_000 if on_gpu else 20_000)
     if live_n > 0:
         lg = a.live_grid or (512 if on_gpu else 32)
