@@ -194,9 +194,12 @@ def test_shading_normal_is_the_exact_gradient_of_a_linear_field(device, mode):
     factor = 0.2 + 0.8 * np.abs(cam.rays(W, H) @ a) / np.linalg.norm(a)
     shows = flat[..., 3] > 20
     assert shows.sum() > 200 and np.ptp(factor[shows]) > 0.1  # many pixels, and the factor varies over them
-    np.testing.assert_array_equal(lit[..., 3], flat[..., 3])  # shading changes colours, not opacity
+    # |round(S C) - S round(C)| <= (1 + S) / 2 <= 1; on a GPU the two separately compiled kernels may contract
+    # the sample positions differently (see the skipping test): one more uint8 step
+    slack = 0 if wp.get_device(device).is_cpu else 1
+    assert np.abs(lit[..., 3] - flat[..., 3]).max() <= slack  # shading changes colours, not opacity
     err = np.abs(lit[..., :3] - factor[..., None] * flat[..., :3])
-    assert err.max() <= 1.0 + 1e-9, err.max()  # |round(S C) - S round(C)| <= (1 + S) / 2
+    assert err.max() <= 1.0 + slack + 1e-9, err.max()
     print(f"{mode}: max |shaded - factor * flat| = {err.max():.3f} of 255 over {shows.sum()} pixels")
 
 
