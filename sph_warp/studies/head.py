@@ -174,10 +174,12 @@ def main(argv=None):
               f"{mem}, case loading {r['load_s']:.1f} s, trip {r['trip']}")
         return 0
     rows = []
+    report = ""
     for name in a.cases.split(","):
         rows.append(run_case(name.strip(), os.path.join(a.out, name.strip()), a.device, a.levels, a.end_time, a.quiet,
                              a.phantom))
-    print(write_report(rows, a.out))
+        report = write_report(rows, a.out)  # after every case: a run cut by a time limit keeps the finished ones
+    print(report)
     return 0
 
 
