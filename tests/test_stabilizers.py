@@ -19,7 +19,12 @@ def test_artificial_stress_removes_tensile_clumping(device):
     with the Gray-Monaghan-Swift artificial stress the lattice stays regular."""
     out = {}
     for on in (False, True):
-        sim = Simulation(parse_case(tension_bar(stress=on), "bar.toml"), device=device)
+        if on:  # the case with the term says, when read, that it does not conserve energy in long runs
+            with pytest.warns(UserWarning, match=r"bar\.toml: \[artificial_stress\] does not conserve"):
+                case = parse_case(tension_bar(stress=on), "bar.toml")
+        else:
+            case = parse_case(tension_bar(stress=on), "bar.toml")
+        sim = Simulation(case, device=device)
         sim.solver.initialize()
         sim.solver.advance(4.0e-4)
         assert sim.solver.trip() is None
