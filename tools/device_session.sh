@@ -2,6 +2,11 @@
 # Batches of GPU work for one lease (after `source .devwarp/b/install.sh` or /opt/devwarp/env.sh).
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
+# Still to measure (open issues 3-5), in the order a short lease should take them:
+#   render head_scale      (issue 4 targets after the cell shading and the reached-cells clear; >= 5e6 head)
+#   head                   (issue 5: simple and precise at 2 mm, the CSF resolved; ~250 s)
+#   tests tradeoff         (PYTEST_ARGS="tests/test_render.py tests/test_imaging.py tests/test_stabilizers.py
+#                           tests/test_stability_study.py"; issue 3's sweep, resumable with TRADEOFF_ARGS=--resume)
 set -u
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
@@ -36,7 +41,8 @@ correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 
     stability)
       python3 -m sph_warp.studies.stability --out "$out/stability" --device cuda:0 --precision f32 > "$out/stability.txt" 2>&1 ;;
     head)
-      T ${T_HEAD:-130} python3 -m sph_warp.studies.head --out /tmp/head --device cuda:0 ${HEAD_ARGS:-} --quiet > "$out/head.txt" 2>&1
+      T ${T_HEAD:-300} python3 -m sph_warp.studies.head --out /tmp/head --device cuda:0 \
+        ${HEAD_ARGS:---cases simple,precise --levels 0} --quiet > "$out/head.txt" 2>&1
       cp /tmp/head/head_study.md /tmp/head/head_study.csv "$out/" 2>/dev/null ;;
     tradeoff)
       # (a folder of many files: it comes back as one archive, at most 8 files return from $OUT)
