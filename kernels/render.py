@@ -80,8 +80,10 @@ def _make_sampling(module):
 
     @wp.func(module=module)
     def axis_cell(g: float, n: int):
-        """Lower node, upper node and fraction of grid coordinate g on an axis of n nodes (clamped)."""
-        i0 = wp.clamp(int(wp.floor(g)), 0, n - 1)
+        """Lower node, upper node and fraction of grid coordinate g on an axis of n nodes (clamped). The lower
+        node stops at n - 2, so a sample on the last face keeps a cell of two nodes (fraction 1) and with it
+        the gradient component across that face."""
+        i0 = wp.clamp(int(wp.floor(g)), 0, wp.max(n - 2, 0))
         i1 = wp.min(i0 + 1, n - 1)
         fr = wp.clamp(g - float(i0), 0.0, 1.0)
         return i0, i1, fr

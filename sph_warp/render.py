@@ -364,11 +364,11 @@ traffic; True means this), central differences (smoother, slower). See sph_warp.
 
 def shading_mode(shading):
     """The shading mode named by `shading`: True -> "cell", False/None -> "none", or one of SHADING."""
-    if shading is True:
-        return "cell"
-    if shading is False or shading is None:
+    if shading is None:
         return "none"
-    if shading not in SHADING:
+    if isinstance(shading, (bool, np.bool_, int, np.integer)) and shading in (0, 1):
+        return "cell" if shading else "none"
+    if not isinstance(shading, str) or shading not in SHADING:
         raise ValueError(f"shading must be a bool or one of {', '.join(SHADING)}, got {shading!r}")
     return shading
 
@@ -599,7 +599,9 @@ class VolumeRenderer:
         wp.launch(k.bin_values, dim=n, inputs=[x, values, lo, real(1.0 / self.dx), dims, mdims],
                   outputs=[self.macro_min, self.macro_max], device=self.device)
         # a particle in macro cell m reaches the nodes [m'B, m'B + B] that cell m' reads iff |m' - m| <= r
-        r = int(math.ceil(SUPPORT_FACTOR * h / (BRICK * self.dx)))
+        # (the relative margin covers the rounding of the scatter's own float reach: when 2h/(B dx) is an integer
+        # a node a hair beyond it could get a tiny weight that no later clear would reach)
+        r = int(math.ceil(SUPPORT_FACTOR * h / (BRICK * self.dx) * (1.0 + 1.0e-5)))
         self._dilate(r)
         wp.launch(k.scatter, dim=n, inputs=[grid.id, x, volume, values, lo, real(self.dx), dims, real(h)],
                   outputs=[self.sums], device=self.device)

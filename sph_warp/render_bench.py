@@ -111,11 +111,15 @@ def splat_phases(fn, device):
         fn()
         results = wp.timing_end()
     except Exception as e:  # the breakdown is a diagnostic: never lose the benchmark for it
+        try:
+            wp.timing_end()  # stop recording if fn() raised while timing was on
+        except Exception:
+            pass
         print(f"(no splat breakdown: {e})", file=sys.stderr)
         return {}
     out = {}
     for t in results:
-        name = t.name.split("(")[0].strip()
+        name = re.sub(r"_[0-9a-f]{6,}$", "", t.name.replace("forward kernel ", "").strip())  # scatter_<hash> -> scatter
         out[name] = out.get(name, 0.0) + t.elapsed
     return out
 

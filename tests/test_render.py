@@ -174,6 +174,65 @@ def test_early_termination_changes_the_image_by_less_than_its_threshold(device):
         print(f"termination {t}: max change {diff} of 255 (bound {(1 - t) * 255 + 1:.1f})")
 
 
+_PROBES = {}
+
+
+def _gradient_probe():
+    """A kernel returning (S0, S1) and their gradients from `sample_cell` and `sample_grad` at given points."""
+    if not _PROBES:
+        from sph_warp.kernels.render import _make_sampling
+
+        module = wp.get_module("test_render_gradient_probe")
+        f = _make_sampling(module)
+
+        @wp.kernel(module=module)
+        def probe(sums: wp.array3d(dtype=wp.vec2f), g: wp.array(dtype=wp.vec3), dims: wp.vec3i,
+                  out: wp.array2d(dtype=wp.vec2f)):
+            i = wp.tid()
+            v, gx, gy, gz = f.sample_cell(sums, g[i], dims)
+            w, hx, hy, hz = f.sample_grad(sums, g[i], dims)
+            out[i, 0] = v
+            out[i, 1] = gx
+            out[i, 2] = gy
+            out[i, 3] = gz
+            out[i, 4] = w
+            out[i, 5] = hx
+            out[i, 6] = hy
+            out[i, 7] = hz
+
+        _PROBES["probe"] = probe
+    return _PROBES["probe"]
+
+
+def test_both_gradients_are_exact_for_linear_sums_inside_on_faces_and_at_corners(device):
+    """S0 and S1 linear in the grid coordinates: `sample_cell` (the trilinear cell's gradient) and `sample_grad`
+    (central differences) return the exact value and gradient everywhere in the box, on its faces and at its
+    corners included (a clamped cell of one node would lose the component across the face)."""
+    dims = (6, 5, 4)  # x, y, z nodes
+    k, j, i = np.meshgrid(np.arange(dims[2]), np.arange(dims[1]), np.arange(dims[0]), indexing="ij")
+    a0, a1 = np.array([0.3, -0.5, 0.8]), np.array([0.02, 0.05, -0.03])
+    s0 = 1.0 + a0[0] * i + a0[1] * j + a0[2] * k
+    s1 = 0.6 + a1[0] * i + a1[1] * j + a1[2] * k
+    sums = wp.array(np.stack([s0, s1], axis=-1).astype(np.float32), dtype=wp.vec2f, device=device)
+    hi = np.array(dims, dtype=float) - 1.0
+    rng = np.random.default_rng(3)
+    inside = rng.random((40, 3)) * hi
+    faces = rng.random((30, 3)) * hi
+    faces[np.arange(30), np.arange(30) % 3] = np.where(np.arange(30) % 2, hi[np.arange(30) % 3], 0.0)
+    corners = np.array([[x, y, z] for x in (0.0, hi[0]) for y in (0.0, hi[1]) for z in (0.0, hi[2])])
+    g = np.vstack([inside, faces, corners])
+    out = wp.zeros((len(g), 8), dtype=wp.vec2f, device=device)
+    wp.launch(_gradient_probe(), dim=len(g), inputs=[sums, wp.array(g.astype(np.float32), dtype=wp.vec3, device=device),
+                                                      wp.vec3i(*dims)], outputs=[out], device=device)
+    got = out.numpy()
+    want_v = np.stack([1.0 + g @ a0, 0.6 + g @ a1], axis=-1)
+    for base, name in ((0, "cell"), (4, "central")):
+        np.testing.assert_allclose(got[:, base], want_v, rtol=0, atol=1e-5, err_msg=name)
+        for axis in range(3):
+            np.testing.assert_allclose(got[:, base + 1 + axis], np.broadcast_to([a0[axis], a1[axis]], (len(g), 2)),
+                                       rtol=0, atol=1e-5, err_msg=f"{name} d/d{'xyz'[axis]}")
+
+
 @pytest.mark.parametrize("mode", ["cell", "central"])
 def test_shading_normal_is_the_exact_gradient_of_a_linear_field(device, mode):
     """For f = a.y (coverage 1, opacity a linear ramp) the extinction density's gradient is along a everywhere,
