@@ -89,15 +89,22 @@ def _make_sampling(module):
         return i0, i1, fr
 
     @wp.func(module=module)
+    def corners(sums: wp.array3d(dtype=wp.vec2f), i0: int, i1: int, j0: int, j1: int, k0: int, k1: int):
+        """The 8 nodes of a cell, c_abc at (i_a, j_b, k_c)."""
+        return (sums[k0, j0, i0], sums[k0, j0, i1], sums[k0, j1, i0], sums[k0, j1, i1],
+                sums[k1, j0, i0], sums[k1, j0, i1], sums[k1, j1, i0], sums[k1, j1, i1])
+
+    @wp.func(module=module)
     def sample(sums: wp.array3d(dtype=wp.vec2f), g: wp.vec3, dims: wp.vec3i):
         """(S0, S1) at grid coordinates g by trilinear interpolation."""
         i0, i1, fx = axis_cell(g[0], dims[0])
         j0, j1, fy = axis_cell(g[1], dims[1])
         k0, k1, fz = axis_cell(g[2], dims[2])
-        c00 = wp.lerp(sums[k0, j0, i0], sums[k0, j0, i1], fx)
-        c10 = wp.lerp(sums[k0, j1, i0], sums[k0, j1, i1], fx)
-        c01 = wp.lerp(sums[k1, j0, i0], sums[k1, j0, i1], fx)
-        c11 = wp.lerp(sums[k1, j1, i0], sums[k1, j1, i1], fx)
+        c000, c100, c010, c110, c001, c101, c011, c111 = corners(sums, i0, i1, j0, j1, k0, k1)
+        c00 = wp.lerp(c000, c100, fx)
+        c10 = wp.lerp(c010, c110, fx)
+        c01 = wp.lerp(c001, c101, fx)
+        c11 = wp.lerp(c011, c111, fx)
         return wp.lerp(wp.lerp(c00, c10, fy), wp.lerp(c01, c11, fy), fz)
 
     @wp.func(module=module)
@@ -114,14 +121,7 @@ def _make_sampling(module):
         j2 = wp.min(j1 + 1, dims[1] - 1)
         km = wp.max(k0 - 1, 0)
         k2 = wp.min(k1 + 1, dims[2] - 1)
-        c000 = sums[k0, j0, i0]
-        c100 = sums[k0, j0, i1]
-        c010 = sums[k0, j1, i0]
-        c110 = sums[k0, j1, i1]
-        c001 = sums[k1, j0, i0]
-        c101 = sums[k1, j0, i1]
-        c011 = sums[k1, j1, i0]
-        c111 = sums[k1, j1, i1]
+        c000, c100, c010, c110, c001, c101, c011, c111 = corners(sums, i0, i1, j0, j1, k0, k1)
         value = wp.lerp(
             wp.lerp(wp.lerp(c000, c100, fx), wp.lerp(c010, c110, fx), fy),
             wp.lerp(wp.lerp(c001, c101, fx), wp.lerp(c011, c111, fx), fy),
@@ -159,14 +159,7 @@ def _make_sampling(module):
         i0, i1, fx = axis_cell(g[0], dims[0])
         j0, j1, fy = axis_cell(g[1], dims[1])
         k0, k1, fz = axis_cell(g[2], dims[2])
-        c000 = sums[k0, j0, i0]
-        c100 = sums[k0, j0, i1]
-        c010 = sums[k0, j1, i0]
-        c110 = sums[k0, j1, i1]
-        c001 = sums[k1, j0, i0]
-        c101 = sums[k1, j0, i1]
-        c011 = sums[k1, j1, i0]
-        c111 = sums[k1, j1, i1]
+        c000, c100, c010, c110, c001, c101, c011, c111 = corners(sums, i0, i1, j0, j1, k0, k1)
         x00 = wp.lerp(c000, c100, fx)
         x10 = wp.lerp(c010, c110, fx)
         x01 = wp.lerp(c001, c101, fx)
@@ -210,8 +203,8 @@ def _make_sampling(module):
     def to_u8(c: float):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
-    return SimpleNamespace(axis_cell=axis_cell, sample=sample, sample_grad=sample_grad, sample_cell=sample_cell,
-                           sample_scalar=sample_scalar, classify=classify, to_u8=to_u8)
+    return SimpleNamespace(axis_cell=axis_cell, corners=corners, sample=sample, sample_grad=sample_grad,
+                           sample_cell=sample_cell, sample_scalar=sample_scalar, classify=classify, to_u8=to_u8)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
