@@ -34,3 +34,29 @@ def test_head_cases_validate():
         case = parse_case(text, path)
         assert {"brain", "bone"} <= set(case.materials)
         assert [p["name"] for p in case.probes] == ["coup", "contrecoup"]
+
+
+def test_stopped_case_is_reported_up_to_its_last_good_state(tmp_path, device, monkeypatch):
+    """A case the watchdog stops still gives a row: the probes up to the last good state, and the reason with the
+    tripped particle's origin. Here the domain ends 0.5 mm ahead of the forehead (8 mm model moving at 30 m/s)."""
+    from sph_warp.studies import head
+
+    def tight(name, levels=None, phantom=None):
+        path, text = case_text(name, levels, phantom)
+        return path, text.replace("[simulation]\n", "[simulation]\ndomain = { min = [-0.2, -0.2, -0.3], "
+                                                    "max = [0.2, 0.0845, 0.2] }\n", 1)
+
+    monkeypatch.setattr(head, "case_text", tight)
+    row = head.run_case("simple", str(tmp_path / "simple"), device, levels=2, end_time=0.2e-3, quiet=True)
+    assert row["stopped"].startswith("at t = ") and "left the domain" in row["stopped"]
+    # 0.5 mm at 30 m/s: the trip comes after about 17 us, long before the 0.2 ms end
+    t_stop = float(row["stopped"].split()[3]) * 1e-3
+    assert 1.0e-5 < t_stop < 3.0e-5
+    # the front particle that left started at the forehead (y = 84 mm) and moves at the impact speed
+    assert "m/s) started at [" in row["stopped"]
+    x0 = [float(v) for v in row["stopped"].split("started at [")[1].split("]")[0].split(",")]
+    assert x0[1] == pytest.approx(84.0, abs=0.1)
+    assert "0 particles more than 10 mm" in row["stopped"]
+    assert 0 < row["steps"] < 1000
+    md = head.write_report([row], str(tmp_path))
+    assert "the watchdog stopped the run at t = " in md

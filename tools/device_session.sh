@@ -41,9 +41,13 @@ correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 
     stability)
       python3 -m sph_warp.studies.stability --out "$out/stability" --device cuda:0 --precision f32 > "$out/stability.txt" 2>&1 ;;
     head)
-      T ${T_HEAD:-300} python3 -m sph_warp.studies.head --out /tmp/head --device cuda:0 \
-        ${HEAD_ARGS:---cases simple,precise --levels 0} --quiet > "$out/head.txt" 2>&1
-      cp /tmp/head/head_study.md /tmp/head/head_study.csv "$out/" 2>/dev/null ;;
+      # HEAD_APPEND: TOML added to the cases (e.g. '[density_diffusion]\ndelta = 0.1'), HEAD_LABEL: the rows' suffix
+      extra=(); [ -n "${HEAD_APPEND:-}" ] && extra=(--append "$HEAD_APPEND" --label "${HEAD_LABEL:-variant}")
+      hout=/tmp/head${HEAD_LABEL:+_$HEAD_LABEL}
+      T ${T_HEAD:-300} python3 -m sph_warp.studies.head --out "$hout" --device cuda:0 \
+        ${HEAD_ARGS:---cases simple,precise --levels 0} "${extra[@]}" --quiet > "$out/head${HEAD_LABEL:+_$HEAD_LABEL}.txt" 2>&1
+      for f in "$hout"/head_study.md "$hout"/head_study.csv; do
+        [ -f "$f" ] && cp "$f" "$out/$(basename "$f" | sed "s/head_study/head_study${HEAD_LABEL:+_$HEAD_LABEL}/")"; done ;;
     tradeoff)
       # (a folder of many files: it comes back as one archive, at most 8 files return from $OUT)
       python3 -m sph_warp.studies.tradeoff --out /tmp/tradeoff_gpu --device cuda:0 --max-minutes ${TRADEOFF_MIN:-8} ${TRADEOFF_ARGS:-} \

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-__all__ = ["main", "probe_summary", "case_text"]
+__all__ = ["main", "probe_summary", "case_text", "ejecta_summary"]
 
 CASES = {
     "simple": "head_simple.toml",
@@ -70,20 +70,75 @@ def probe_summary(h5_path):
     return out
 
 
-def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None):
+def ejecta_summary(h5_path, threshold=0.01):
+    """Where the particles that broke away came from, from a result the watchdog stopped.
+
+    Compares the diagnosis state with frame 0 after removing the body's mean displacement: particles further than
+    `threshold` [m] from where the rigid motion would put them count as ejected. Returns a dict: count, the
+    tripped particle's material, initial position [m] and speed [m/s], and the initial box of all ejected ones."""
+    import h5py
+
+    with h5py.File(h5_path) as f:
+        if "diagnosis" not in f or "state" not in f["diagnosis"]:
+            return None
+        g = f["diagnosis"]
+        x0 = f["frames/000000/x"][:]
+        x1 = g["state/x"][:]
+        v1 = g["state/v"][:]
+        mid = f["particles/material_id"][:]
+        names = [str(n) for n in f["particles"].attrs.get("material_names", [])]
+        k = int(g.attrs.get("particle", -1))
+    dev = np.linalg.norm(x1 - x0 - np.mean(x1 - x0, axis=0), axis=1)
+    out = {"ejected": int(np.sum(dev > threshold))}
+    if 0 <= k < x0.shape[0]:
+        m = int(mid[k])
+        out.update(material=names[m] if m < len(names) else str(m), x0=x0[k].tolist(),
+                   speed=float(np.linalg.norm(v1[k])))
+    sel = dev > threshold
+    if sel.any():
+        out["box0"] = [x0[sel].min(axis=0).tolist(), x0[sel].max(axis=0).tolist()]
+        out["ejected_by_material"] = {names[m] if m < len(names) else str(m): int(np.sum(mid[sel] == m))
+                                      for m in np.unique(mid[sel])}
+    return out
+
+
+def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, append=None, label=None):
+    """One head case; a run the watchdog stops is reported up to its last good state (column `stopped`).
+    `append`: TOML text added at the end of the case (a table the case does not have, e.g. "[density_diffusion]");
+    `label`: the row's name (default: the case's)."""
     from ..case import parse_case
+    from ..errors import UnstableError
     from ..simulation import Simulation
 
     path, text = case_text(name, levels, phantom)
+    if append:
+        text += "\n" + append.replace("\\n", "\n") + "\n"
     case = parse_case(text, path)
     t0 = time.perf_counter()
     sim = Simulation(case, device=device, end_time=end_time)
-    res = sim.run(out_dir=out_dir, quiet=quiet)
+    stopped = None
+    try:
+        res = sim.run(out_dir=out_dir, quiet=quiet)
+        h5, steps = res.path, res.steps
+    except UnstableError as e:
+        d = e.diagnosis
+        h5, steps = os.path.join(out_dir, f"{case.name}.h5"), int(d.get("step", -1))
+        stopped = f"at t = {d.get('time', float('nan')) * 1e3:.3f} ms: {d.get('reason', '?')}"
+        ej = ejecta_summary(h5)
+        if ej:
+            stopped += f"; {ej['ejected']} particles more than 10 mm off the rigid motion"
+            if "material" in ej:
+                stopped += (f"; the tripped one ({ej['material']}, {ej['speed']:.0f} m/s) started at "
+                            f"{np.round(np.asarray(ej['x0']) * 1e3, 1).tolist()} mm")
+            if "ejected_by_material" in ej:
+                stopped += f"; by material {ej['ejected_by_material']}"
+        if not quiet:
+            print(f"{name}: stopped {stopped}")
     wall = time.perf_counter() - t0
-    s = probe_summary(res.path)
-    s.update(case=name, particles=sim.model.n, steps=res.steps, wall_s=wall, device=str(sim.device),
+    s = probe_summary(h5)
+    s.update(case=label or name, particles=sim.model.n, steps=steps, wall_s=wall, device=str(sim.device),
              end_time=sim.case.simulation["end_time"], spacing=sim.model.spacing,
-             tissues=case.bodies[0].get("tissue_counts", {}))
+             tissues=case.bodies[0].get("tissue_counts", {}), stopped=stopped)
     return s
 
 
@@ -124,7 +179,7 @@ def scale_run(out_dir, device, spacing, steps, quiet):
 def write_report(rows, out_dir, extra=""):
     os.makedirs(out_dir, exist_ok=True)
     keys = ["case", "particles", "spacing", "end_time", "steps", "wall_s", "coup_peak", "coup_time", "contrecoup_min",
-            "contrecoup_min_time", "contrecoup_max", "ratio", "peak_force", "device"]
+            "contrecoup_min_time", "contrecoup_max", "ratio", "peak_force", "device", "stopped"]
     with open(os.path.join(out_dir, "head_study.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -140,6 +195,10 @@ def write_report(rows, out_dir, extra=""):
                      f"{r['coup_time'] * 1e3:.2f} | {r['contrecoup_min'] / 1e3:.1f} at {r['contrecoup_min_time'] * 1e3:.2f} | "
                      f"{r['contrecoup_max'] / 1e3:.1f} | {r['ratio']:.2f} | {r.get('peak_force', float('nan')) / 1e3:.2f} | "
                      f"{r['steps']} | {r['wall_s']:.1f} | {r['device']} |")
+    for r in rows:
+        if r.get("stopped"):
+            lines += ["", f"{r['case']}: the watchdog stopped the run {r['stopped']}. Its row holds the probes up to "
+                          "the last good state."]
     if any(r["case"] == "nahum" for r in rows):
         m = NAHUM_MEASURED
         lines += ["", f"Nahum et al. (1977), experiment 37, measured: coup about +{m['coup_kPa']:.0f} kPa, posterior fossa "
@@ -163,6 +222,9 @@ def main(argv=None):
     p.add_argument("--scale", type=float, default=None, metavar="DX",
                    help="only the scale run: simple model from a phantom of DX [m] voxels")
     p.add_argument("--steps", type=int, default=200, help="steps of the scale run")
+    p.add_argument("--append", default=None, metavar="TOML",
+                   help='text added to every case, e.g. "[density_diffusion]\\ndelta = 0.1" (a literal \\n breaks lines)')
+    p.add_argument("--label", default=None, help="suffix of the rows' names and output folders, e.g. dd")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
@@ -176,8 +238,10 @@ def main(argv=None):
     rows = []
     report = ""
     for name in a.cases.split(","):
-        rows.append(run_case(name.strip(), os.path.join(a.out, name.strip()), a.device, a.levels, a.end_time, a.quiet,
-                             a.phantom))
+        name = name.strip()
+        label = f"{name}+{a.label}" if a.label else name
+        rows.append(run_case(name, os.path.join(a.out, label), a.device, a.levels, a.end_time, a.quiet,
+                             a.phantom, a.append, label))
         report = write_report(rows, a.out)  # after every case: a run cut by a time limit keeps the finished ones
     print(report)
     return 0
