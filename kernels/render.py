@@ -208,6 +208,24 @@ def _make_sampling(module):
 
 
 # ---------------------------------------------------------------------------------------------------- splat
+# One 8-byte atomic add of an (S0, S1) pair on sm_90 and later (PTX red.global.add.v2.f32, one L2 operation
+# where Warp's vector atomic_add issues one per component); elsewhere (older GPUs, the CPU) Warp's atomic_add.
+_ADD_PAIR = """
+wp::vec2f* p = wp::address(sums, k, j, i);
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("{ .reg .u64 g; cvta.to.global.u64 g, %0; red.global.add.v2.f32 [g], {%1, %2}; }"
+             :: "l"(p), "f"(v.c[0]), "f"(v.c[1]) : "memory");
+#else
+wp::atomic_add(p, v);
+#endif
+"""
+
+
+@wp.func_native(_ADD_PAIR)
+def add_pair(sums: wp.array3d(dtype=wp.vec2f), k: int, j: int, i: int, v: wp.vec2f):  # noqa: D103 (native)
+    ...
+
+
 def make_splat_kernels(kind, dim, real, module):
     """Particle-side kernels for one smoothing kernel `kind`, dimension `dim` (2|3) and particle scalar type
     `real` (the volume grid is float32 whatever `real` is).
@@ -341,7 +359,7 @@ def make_splat_kernels(kind, dim, real, module):
                             # seed 001 eq (9): numerator V f W and Shepard denominator V W
                             w = vp * W(wp.sqrt(ryz2 + ddx * ddx), h)
                             if w > real(0.0):
-                                wp.atomic_add(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
+                                add_pair(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
 
     return SimpleNamespace(vec3=vec3, particle_volume=particle_volume, cast_int=cast_int, strided_sample=strided_sample,
                            bounding_box=bounding_box, bin_values=bin_values, scatter=scatter, module=module)
@@ -380,32 +398,21 @@ def make_grid_kernels(module):
     def clear_reached(
         mn: wp.array3d(dtype=wp.float32),
         mx: wp.array3d(dtype=wp.float32),
-        dims: wp.vec3i,
         mdims: wp.vec3i,
         # outputs
         sums: wp.array3d(dtype=wp.vec2f),
     ):
-        """Zero the nodes [mB, mB + B) of every macro cell m that the last splat reached (min <= max after
-        `dilate`; the last cell of an axis also owns the last node). Every node a particle writes lies in a
-        reached cell (see `dilate`), so this leaves the whole grid zero at a fraction of a full memset's
-        traffic when the bodies fill part of the box."""
-        c, b, a = wp.tid()
-        if mn[c, b, a] > mx[c, b, a]:
-            return
-        k1 = c * B + B
-        if c == mdims[2] - 1:
-            k1 = dims[2]
-        j1 = b * B + B
-        if b == mdims[1] - 1:
-            j1 = dims[1]
-        i1 = a * B + B
-        if a == mdims[0] - 1:
-            i1 = dims[0]
-        zero = wp.vec2f(0.0, 0.0)
-        for kk in range(c * B, k1):
-            for jj in range(b * B, j1):
-                for ii in range(a * B, i1):
-                    sums[kk, jj, ii] = zero
+        """One thread per node (launch over the grid's shape, so neighbouring threads write neighbouring nodes):
+        zero it if its macro cell m = node // B (the last cell of an axis also owns the last node) was reached by
+        the last splat (min <= max after `dilate`). Every node a particle writes lies in a reached cell (see
+        `dilate`), so this leaves the whole grid zero at a fraction of a full memset's traffic when the bodies
+        fill part of the box."""
+        kk, jj, ii = wp.tid()
+        c = wp.min(kk // B, mdims[2] - 1)
+        b = wp.min(jj // B, mdims[1] - 1)
+        a = wp.min(ii // B, mdims[0] - 1)
+        if mn[c, b, a] <= mx[c, b, a]:
+            sums[kk, jj, ii] = wp.vec2f(0.0, 0.0)
 
     @wp.kernel(module=module)
     def dilate(

@@ -613,9 +613,9 @@ class VolumeRenderer:
         dilated ranges of the macro cells say which), so only those are cleared; otherwise (a loaded
         volume) a full memset."""
         if self._zero_outside_reach:
-            dims, mdims = self._args()
-            wp.launch(_grid_kernels().clear_reached, dim=self.macro_min.shape,
-                      inputs=[self.macro_min, self.macro_max, dims, mdims], outputs=[self.sums], device=self.device)
+            _, mdims = self._args()
+            wp.launch(_grid_kernels().clear_reached, dim=self.sums.shape,
+                      inputs=[self.macro_min, self.macro_max, mdims], outputs=[self.sums], device=self.device)
         else:
             self.sums.zero_()
 

@@ -219,7 +219,8 @@ def main(argv=None):
     image = a.image or (1024 if on_gpu else 64)
     repeats = a.repeats or (10 if on_gpu else 2)
     dev = wp.get_device(device)
-    print(f"render_bench on {dev.name} ({device}), warp {wp.__version__}: {npart:,} particles, {image}^2 image",
+    target = f", kernels built as {dev.get_cuda_output_format()} for sm_{dev.get_cuda_compile_arch()}" if dev.is_cuda else ""
+    print(f"render_bench on {dev.name} ({device}), warp {wp.__version__}: {npart:,} particles, {image}^2 image{target}",
           flush=True)
     base = run_baseline(a.baseline) if a.baseline else {}
     rows = []
