@@ -56,7 +56,7 @@ def test_stopped_case_is_reported_up_to_its_last_good_state(tmp_path, device, mo
     assert "m/s) started at [" in row["stopped"]
     x0 = [float(v) for v in row["stopped"].split("started at [")[1].split("]")[0].split(",")]
     assert x0[1] == pytest.approx(84.0, abs=0.1)
-    assert "0 particles more than 10 mm" in row["stopped"]
+    assert "; 0 particles faster than 60 m/s" in row["stopped"]  # twice the impact speed
     assert 0 < row["steps"] < 1000
     md = head.write_report([row], str(tmp_path))
     assert "the watchdog stopped the run at t = " in md

@@ -70,12 +70,13 @@ def probe_summary(h5_path):
     return out
 
 
-def ejecta_summary(h5_path, threshold=0.01):
+def ejecta_summary(h5_path, factor=2.0):
     """Where the particles that broke away came from, from a result the watchdog stopped.
 
-    Compares the diagnosis state with frame 0 after removing the body's mean displacement: particles further than
-    `threshold` [m] from where the rigid motion would put them count as ejected. Returns a dict: count, the
-    tripped particle's material, initial position [m] and speed [m/s], and the initial box of all ejected ones."""
+    Particles in the diagnosis state faster than `factor` times the fastest initial speed count as ejected (an
+    impact slows the bodies down; nothing in it should outrun the impactor). Returns a dict: threshold [m/s],
+    count, per material, the box of their initial positions [m], and the tripped particle's material, initial
+    position [m] and speed [m/s]."""
     import h5py
 
     with h5py.File(h5_path) as f:
@@ -83,22 +84,21 @@ def ejecta_summary(h5_path, threshold=0.01):
             return None
         g = f["diagnosis"]
         x0 = f["frames/000000/x"][:]
-        x1 = g["state/x"][:]
+        v0 = f["frames/000000/v"][:]
         v1 = g["state/v"][:]
         mid = f["particles/material_id"][:]
         names = [str(n) for n in f["particles"].attrs.get("material_names", [])]
         k = int(g.attrs.get("particle", -1))
-    dev = np.linalg.norm(x1 - x0 - np.mean(x1 - x0, axis=0), axis=1)
-    out = {"ejected": int(np.sum(dev > threshold))}
+    name = lambda m: names[m] if m < len(names) else str(m)  # noqa: E731
+    threshold = factor * float(np.max(np.linalg.norm(v0, axis=1)))
+    speed = np.linalg.norm(np.nan_to_num(v1, nan=np.inf), axis=1)
+    sel = speed > threshold
+    out = {"threshold": threshold, "ejected": int(np.sum(sel))}
     if 0 <= k < x0.shape[0]:
-        m = int(mid[k])
-        out.update(material=names[m] if m < len(names) else str(m), x0=x0[k].tolist(),
-                   speed=float(np.linalg.norm(v1[k])))
-    sel = dev > threshold
+        out.update(material=name(int(mid[k])), x0=x0[k].tolist(), speed=float(speed[k]))
     if sel.any():
         out["box0"] = [x0[sel].min(axis=0).tolist(), x0[sel].max(axis=0).tolist()]
-        out["ejected_by_material"] = {names[m] if m < len(names) else str(m): int(np.sum(mid[sel] == m))
-                                      for m in np.unique(mid[sel])}
+        out["ejected_by_material"] = {name(int(m)): int(np.sum(mid[sel] == m)) for m in np.unique(mid[sel])}
     return out
 
 
@@ -126,12 +126,13 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
         stopped = f"at t = {d.get('time', float('nan')) * 1e3:.3f} ms: {d.get('reason', '?')}"
         ej = ejecta_summary(h5)
         if ej:
-            stopped += f"; {ej['ejected']} particles more than 10 mm off the rigid motion"
+            stopped += f"; {ej['ejected']} particles faster than {ej['threshold']:.0f} m/s"
             if "material" in ej:
                 stopped += (f"; the tripped one ({ej['material']}, {ej['speed']:.0f} m/s) started at "
                             f"{np.round(np.asarray(ej['x0']) * 1e3, 1).tolist()} mm")
             if "ejected_by_material" in ej:
-                stopped += f"; by material {ej['ejected_by_material']}"
+                lo, hi = (np.round(np.asarray(b) * 1e3, 1).tolist() for b in ej["box0"])
+                stopped += f"; by material {ej['ejected_by_material']}, from the box {lo} - {hi} mm"
         if not quiet:
             print(f"{name}: stopped {stopped}")
     wall = time.perf_counter() - t0
