@@ -48,8 +48,7 @@ macro cell m reaches a node of the range [m'B, m'B + B] that cell m' reads only 
 each macro cell holds a conservative [min, max] of every value that trilinear sampling inside it can return,
 and max < min marks a cell no particle reaches. `visibility` turns this into a flag per macro cell for one
 transfer function (max opacity over the table entries in [min, max], from a precomputed range-max table),
-and the ray caster steps over flagged-off cells with a 3D DDA. The same dilated ranges say which nodes the
-next splat must clear (`clear_reached`): only those of reached macro cells can be non-zero. Because a skipped cell would have contributed
+and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped cell would have contributed
 exactly zero opacity, skipping does not change the image. Early ray termination stops a ray once its
 opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
 
@@ -307,7 +306,7 @@ def make_splat_kernels(kind, dim, real, module):
         if wp.isfinite(v):
             wp.atomic_min(mn, c, b, a, v)
             wp.atomic_max(mx, c, b, a, v)
-        else:  # the particle still writes its nodes: its cell must count as reached (see clear_reached)
+        else:  # the particle still writes (non-finite) nodes: its cell must not be skipped as empty
             wp.atomic_min(mn, c, b, a, -BIG)
             wp.atomic_max(mx, c, b, a, BIG)
 
@@ -393,26 +392,6 @@ def make_grid_kernels(module):
                         hi_v = wp.max(hi_v, v)
         mn[c, b, a] = lo_v
         mx[c, b, a] = hi_v
-
-    @wp.kernel(module=module)
-    def clear_reached(
-        mn: wp.array3d(dtype=wp.float32),
-        mx: wp.array3d(dtype=wp.float32),
-        mdims: wp.vec3i,
-        # outputs
-        sums: wp.array3d(dtype=wp.vec2f),
-    ):
-        """One thread per node (launch over the grid's shape, so neighbouring threads write neighbouring nodes):
-        zero it if its macro cell m = node // B (the last cell of an axis also owns the last node) was reached by
-        the last splat (min <= max after `dilate`). Every node a particle writes lies in a reached cell (see
-        `dilate`), so this leaves the whole grid zero at a fraction of a full memset's traffic when the bodies
-        fill part of the box."""
-        kk, jj, ii = wp.tid()
-        c = wp.min(kk // B, mdims[2] - 1)
-        b = wp.min(jj // B, mdims[1] - 1)
-        a = wp.min(ii // B, mdims[0] - 1)
-        if mn[c, b, a] <= mx[c, b, a]:
-            sums[kk, jj, ii] = wp.vec2f(0.0, 0.0)
 
     @wp.kernel(module=module)
     def dilate(
@@ -586,7 +565,7 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return SimpleNamespace(macro_from_nodes=macro_from_nodes, clear_reached=clear_reached, dilate=dilate,
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate,
                            visibility=visibility, slice_image=slice_image, node_values=node_values, iso_field=iso_field,
                            iso_vertices=iso_vertices, orient_triangles=orient_triangles, module=module)
 

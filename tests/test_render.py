@@ -73,9 +73,8 @@ def test_splat_is_the_shepard_sph_interpolation(device):
 
 
 def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
-    """A splat clears only the macro cells the previous one reached: splatting body A (with a non-finite
-    value and a particle outside the box), then body B, leaves the grid of a fresh renderer that splatted B
-    only; so does a splat after a loaded volume (which clears everything)."""
+    """Splatting body A (with a non-finite value and a particle outside the box), then body B, leaves the grid
+    of a fresh renderer that splatted B only; so does a splat after a loaded volume."""
     dx = 1.0e-3
     h = 1.3 * dx
     a = lattice_sphere(3.0e-3, dx, center=(-2.0e-3, 0.0, 0.0))
