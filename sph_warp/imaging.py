@@ -890,6 +890,7 @@ def segment(
     fill_holes=False,
     min_island_voxels=0,
     min_region_voxels=0,
+    single_region=(),
     connectivity=26,
     device="cpu",
     key="labels",
@@ -905,7 +906,10 @@ def segment(
       connectivity: 6 when `connectivity` is 26, 26 when it is 6) are filled, each with the tissue most frequent
       across its faces;
     - min_region_voxels: components of one tissue of fewer voxels (specks of noise) take the label most frequent
-      across their faces, background included.
+      across their faces, background included;
+    - single_region: names of tissues that are one connected region (a brain): every component of such a tissue
+      but the largest is absorbed the same way, however large (noise specks that a size threshold would only
+      catch by also dissolving a thin layer elsewhere, e.g. scalp voxels that noise puts in the brain window).
 
     `key` is the case-file key of the windows in error messages. Raises InputError naming the volume's file when
     a window is malformed or overlaps another, and when no voxel is left (empty segmentation)."""
@@ -973,6 +977,17 @@ def segment(
             absorbed = int(np.count_nonzero(labels != before))
         if not labels.any():
             empty_error(f" after absorbing regions of fewer than {min_region_voxels} voxels")
+    for tissue in single_region:
+        if tissue not in names:
+            raise ValueError(f"single_region names {tissue!r}, which is not a tissue of the windows ({', '.join(names)})")
+        cls = np.where(labels == names.index(tissue) + 1, 0, -1)
+        roots, _ = _components(cls, connectivity, device)
+        ids, sizes = np.unique(roots[roots >= 0], return_counts=True)
+        if len(ids) > 1:
+            small = (roots >= 0) & (roots != ids[np.argmax(sizes)])
+            before = labels
+            labels = _absorb(labels, roots, small)
+            absorbed += int(np.count_nonzero(labels != before))
     return Segmentation(
         labels.astype(np.int32), names, win, volume.spacing, volume.origin, src, removed, filled, absorbed
     )
@@ -1084,8 +1099,8 @@ def voxel_body(spec, base_dir=".", source=None, key="shape", material_names=None
     spec keys: those of `read_volume` (path, format, spacing, origin, rescale_slope, rescale_intercept,
     series_uid), levels (Haar levels: an int or (lx, ly, lz), default 0), labels (tissue -> [lo, hi) window,
     required), materials (tissue -> material name, default the tissue's own name), fill_holes (default false),
-    min_island_voxels, min_region_voxels (default 0), connectivity (6 or 26, default 26), slice (the slice index
-    of a 2D model). Errors name the case file `source` and the dotted key under `key`, or the image file."""
+    min_island_voxels, min_region_voxels (default 0), single_region (tissue names, default none), connectivity
+    (6 or 26, default 26), slice (the slice index of a 2D model). Errors name the case file `source` and the dotted key under `key`, or the image file."""
 
     def kk(name):
         return f"{key}.{name}" if key else name
@@ -1118,5 +1133,13 @@ def voxel_body(spec, base_dir=".", source=None, key="shape", material_names=None
     if not isinstance(fill, bool):
         raise InputError(source, f"must be true or false, got {fill!r}", key=kk("fill_holes"))
     windows = _windows(spec["labels"], source, kk("labels"))  # a bad window is the case file's fault
-    seg = segment(vol, windows, fill_holes=fill, connectivity=conn, device=device, key=kk("labels"), **counts)
+    single = spec.get("single_region", [])
+    if not isinstance(single, (list, tuple)) or not all(isinstance(t, str) for t in single):
+        raise InputError(source, f"must be an array of tissue names, got {single!r}", key=kk("single_region"))
+    for t in single:
+        if t not in windows:
+            raise InputError(source, f"names {t!r}, which is not a tissue of labels ({', '.join(windows)})",
+                             key=kk("single_region"))
+    seg = segment(vol, windows, fill_holes=fill, connectivity=conn, device=device, key=kk("labels"),
+                  single_region=tuple(single), **counts)
     return voxel_particles(seg, spec.get("materials"), material_names, densities, dim=dim, key=kk("materials"))

@@ -111,6 +111,23 @@ class Text(Node):
         return "string"
 
 
+class TextList(Node):
+    """An array of strings (e.g. tissue names)."""
+
+    def __init__(self, doc=""):
+        self.doc = doc
+
+    def validate(self, value, key, ctx):
+        if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
+            ctx.fail(key, f"must be an array of names (strings), got {value!r}")
+        if len(set(value)) != len(value):
+            ctx.fail(key, f"names a tissue twice: {value!r}")
+        return list(value)
+
+    def describe(self):
+        return "array of strings"
+
+
 class Bool(Node):
     def __init__(self, doc=""):
         self.doc = doc

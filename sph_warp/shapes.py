@@ -10,7 +10,7 @@ New shapes (voxel volumes, meshes) register in SHAPES and SHAPE_SCHEMA.
 
 import numpy as np
 
-from .schema import REQUIRED, Bool, Choice, DictOf, Levels, Num, Table, Tagged, Text, Vec
+from .schema import REQUIRED, Bool, Choice, DictOf, Levels, Num, Table, Tagged, Text, TextList, Vec
 
 __all__ = ["SHAPES", "SHAPE_SCHEMA", "REGION_SCHEMA", "make_shape", "lattice_points"]
 
@@ -164,6 +164,8 @@ _VOXELS = Table(
         "fill_holes": (Bool("fill enclosed holes with the surrounding tissue"), False),
         "min_island_voxels": (Num("drop floating islands smaller than this", integer=True, ge=0), 0),
         "min_region_voxels": (Num("absorb tissue specks smaller than this into their surroundings", integer=True, ge=0), 0),
+        "single_region": (TextList("tissues that form one connected region (e.g. the brain): all their components but the "
+                                   "largest are absorbed into their surroundings, background included"), list),
         "connectivity": (Num("voxel connectivity of the clean-up", integer=True, choices=(6, 26)), 26),
         "slice": (Num("slice index of a 2D model (default: the middle one)", integer=True), None),
     }

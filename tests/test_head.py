@@ -60,3 +60,26 @@ def test_stopped_case_is_reported_up_to_its_last_good_state(tmp_path, device, mo
     assert 0 < row["steps"] < 1000
     md = head.write_report([row], str(tmp_path))
     assert "the watchdog stopped the run at t = " in md
+
+
+@pytest.mark.parametrize("name", ["simple", "precise"])
+def test_full_resolution_head_has_no_brain_outside_the_skull(name):
+    """At 2 mm (levels = 0) the phantom's noise puts scalp voxels into the brain window; with
+    single_region = ["brain"] none is left outside the inner table of the skull (the phantom's ellipsoid of
+    semi-axes 75, 95, 85 mm less the 5.5 mm scalp and 5 mm of bone), where they jetted off the wall."""
+    import numpy as np
+
+    from sph_warp import parse_case
+
+    path, text = case_text(name, levels=0)
+    case = parse_case(text, path)
+    body = case.bodies[0]
+    brain = np.asarray(body["material_ids"]) == list(case.materials).index("brain")
+    x = body["points"][brain]
+    semi = np.array([0.075, 0.095, 0.085]) - 0.0105
+    above_neck = x[:, 2] > 0.0  # below, the brain continues into the foramen region
+    r2 = np.sum((x[above_neck] / semi) ** 2, axis=1)
+    assert brain.sum() > 150_000 and np.count_nonzero(r2 > 1.0) == 0
+    unfixed = parse_case(text.replace(', single_region = ["brain"]', ""), path).bodies[0]
+    x0 = unfixed["points"][np.asarray(unfixed["material_ids"]) == list(case.materials).index("brain")]
+    assert np.count_nonzero(np.sum((x0[x0[:, 2] > 0.0] / semi) ** 2, axis=1) > 1.0) > 100  # the specks it removes

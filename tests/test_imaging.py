@@ -380,6 +380,26 @@ def test_island_removal_and_hole_filling_exact_counts(device):
     assert holes_only.counts() == {"A": 1002, "B": 1}  # 994 + 8; island, corner voxel and speck kept
 
 
+def test_single_region_keeps_the_largest_component_only(device):
+    """Tissue A: a 10^3 cube, a 3^3 blob in the background and a 2^3 blob inside a 6^3 block of B. With A a single
+    region the background blob goes (its faces see background only) and the enclosed one becomes B, whatever a
+    size threshold would say: A = 1000, B = 216, 35 voxels absorbed; B (two regions would be fine) is untouched."""
+    v = np.full((20, 20, 20), -1000.0)
+    v[2:12, 2:12, 2:12] = 100.0  # A
+    v[15:18, 15:18, 15:18] = 100.0  # A, separate
+    v[14:20, 2:8, 2:8] = 1000.0  # B
+    v[16:18, 4:6, 4:6] = 100.0  # A inside B
+    vol = Volume(v, 1.0e-3, source="blobs.npy")
+    assert segment(vol, WINDOWS, device=device).counts() == {"A": 1035, "B": 208}
+    seg = segment(vol, WINDOWS, single_region=("A",), device=device)
+    assert seg.counts() == {"A": 1000, "B": 216}
+    assert seg.absorbed_voxels == 35
+    assert np.all(seg.labels[2:12, 2:12, 2:12] == 1) and np.all(seg.labels[15:18, 15:18, 15:18] == 0)
+    assert segment(vol, WINDOWS, single_region=("B",), device=device).counts() == {"A": 1035, "B": 208}
+    with pytest.raises(ValueError, match="'C'"):
+        segment(vol, WINDOWS, single_region=("C",), device=device)
+
+
 def test_connected_components_equal_scipy(device):
     """Random two-class volumes with unlabelled voxels: every component of scipy.ndimage.label (6 and 26
     neighbours) gets one id, the smallest flat index in it; unlabelled voxels get -1."""

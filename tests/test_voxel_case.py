@@ -94,6 +94,8 @@ def test_haar_levels_reduce_the_particle_count(phantom_dir):
     (lambda t: t.replace("levels = 0", "levels = -1"), "bodies[0].shape.levels"),
     (lambda t: t.replace('[20.0, 50.0]', '[50.0, 20.0]'), "bodies[0].shape.labels.brain"),
     (lambda t: t.replace("velocity = [0.0, 30.0, 0.0]", 'velocity = [0.0, 30.0, 0.0]\nmaterial = "bone"'), "bodies[0].material"),
+    (lambda t: t.replace('brain = "brain" }', 'brain = "brain" }, single_region = ["cortex"]'), "bodies[0].shape.single_region"),
+    (lambda t: t.replace('brain = "brain" }', 'brain = "brain" }, single_region = "brain"'), "bodies[0].shape.single_region"),
 ])
 def test_bad_voxel_bodies(phantom_dir, change, key, tmp_path, capsys):
     folder, _ = phantom_dir
