@@ -207,8 +207,11 @@ def _make_sampling(module):
 
 
 # ---------------------------------------------------------------------------------------------------- splat
-# One 8-byte atomic add of an (S0, S1) pair on sm_90 and later (PTX red.global.add.v2.f32, one L2 operation
-# where Warp's vector atomic_add issues one per component); elsewhere (older GPUs, the CPU) Warp's atomic_add.
+# One 8-byte atomic add of an (S0, S1) pair when the kernels are built for sm_90 or later (PTX
+# red.global.add.v2.f32, one L2 operation where Warp's vector atomic_add issues one per component; Warp builds
+# cubin for the card's own arch when its NVRTC knows it, render_bench prints which); otherwise (PTX for an older
+# arch, older GPUs, the CPU) Warp's atomic_add. The vector form needs 8-byte alignment: `sums` is a wp.zeros
+# allocation of vec2f (an element offset of 8 bytes from a 256-byte-aligned base).
 _ADD_PAIR = """
 wp::vec2f* p = wp::address(sums, k, j, i);
 #if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)

@@ -36,6 +36,7 @@ import json
 import math
 import os
 import re
+import warnings
 
 import numpy as np
 import warp as wp
@@ -800,7 +801,7 @@ class Segmentation:
     labels: int32 (nz, ny, nx) indexed [z, y, x]; 0 background, k > 0 the tissue names[k - 1].
     names: tissue names in window order. windows: name -> (lo, hi) in the volume's units (HU).
     spacing (dx, dy, dz) [m], origin (x0, y0, z0) [m] as in the volume; source: the volume's file.
-    removed_island_voxels, filled_hole_voxels, absorbed_voxels: what the clean-up changed.
+    removed_island_voxels, filled_hole_voxels, absorbed_voxels, single_region_voxels: what the clean-up changed.
     """
 
     labels: np.ndarray
@@ -812,6 +813,7 @@ class Segmentation:
     removed_island_voxels: int = 0
     filled_hole_voxels: int = 0
     absorbed_voxels: int = 0
+    single_region_voxels: int = 0
 
     def counts(self):
         """Voxel count of every tissue, name -> int."""
@@ -900,19 +902,22 @@ def segment(
     windows: tissue name -> [lo, hi) in the volume's units (HU for CT); windows must not overlap; a voxel in no
     window is background (0). Tissue k (1-based) is the k-th window. Then, in this order:
 
+    - single_region: names of tissues that are one connected region (a brain): every component of such a tissue
+      but the largest (ties: the one holding the smallest flat index) takes the label most frequent across its
+      faces, background included, however large; a warning names the file when the tissue is empty or its second
+      region is at least a tenth of the largest. For specks that a size threshold would only catch by also
+      dissolving a thin layer elsewhere (e.g. scalp voxels that noise puts in the brain window);
     - min_island_voxels: foreground islands (components of non-background voxels under `connectivity`) of fewer
       voxels are removed, so a noisy scan does not leave floating particles;
     - fill_holes: background regions that do not reach the volume's border (components under the dual
       connectivity: 6 when `connectivity` is 26, 26 when it is 6) are filled, each with the tissue most frequent
       across its faces;
     - min_region_voxels: components of one tissue of fewer voxels (specks of noise) take the label most frequent
-      across their faces, background included;
-    - single_region: names of tissues that are one connected region (a brain): every component of such a tissue
-      but the largest is absorbed the same way, however large (noise specks that a size threshold would only
-      catch by also dissolving a thin layer elsewhere, e.g. scalp voxels that noise puts in the brain window).
+      across their faces, background included.
 
     `key` is the case-file key of the windows in error messages. Raises InputError naming the volume's file when
-    a window is malformed or overlaps another, and when no voxel is left (empty segmentation)."""
+    a window is malformed or overlaps another, when single_region names no tissue of the windows, and when no voxel
+    is left (empty segmentation)."""
     src = volume.source
     win = _windows(windows, src, key)
     if connectivity not in (6, 26):
@@ -952,6 +957,27 @@ def segment(
         empty_error()
     removed = filled = absorbed = 0
     dual = 6 if connectivity == 26 else 26
+    single = 0
+    for tissue in single_region:  # first: what it absorbs into the background can leave islands for the next step
+        if tissue not in names:
+            raise InputError(src, f"single_region names {tissue!r}, which is not a tissue of the windows "
+                                  f"({', '.join(names)})", key=key)
+        cls = np.where(labels == names.index(tissue) + 1, 0, -1)
+        roots, _ = _components(cls, connectivity, device)
+        ids, sizes = np.unique(roots[roots >= 0], return_counts=True)
+        if len(ids) == 0:
+            warnings.warn(f"{src}: single_region: tissue {tissue!r} has no voxel", stacklevel=2)
+            continue
+        if len(ids) > 1:
+            order = np.argsort(-sizes, kind="stable")  # ties: the component of the smallest flat index stays
+            if sizes[order[1]] >= 0.1 * sizes[order[0]]:
+                warnings.warn(f"{src}: single_region: tissue {tissue!r} has a second region of {int(sizes[order[1]])} "
+                              f"voxels beside its largest of {int(sizes[order[0]])}; it is absorbed too. Is the tissue "
+                              "really one connected region here?", stacklevel=2)
+            small = (roots >= 0) & (roots != ids[order[0]])
+            before = labels
+            labels = _absorb(labels, roots, small)
+            single += int(np.count_nonzero(labels != before))
     if min_island_voxels > 0:
         fg = np.where(labels > 0, 1, -1)
         _, small = _components(fg, connectivity, device, min_size=min_island_voxels)
@@ -977,19 +1003,8 @@ def segment(
             absorbed = int(np.count_nonzero(labels != before))
         if not labels.any():
             empty_error(f" after absorbing regions of fewer than {min_region_voxels} voxels")
-    for tissue in single_region:
-        if tissue not in names:
-            raise ValueError(f"single_region names {tissue!r}, which is not a tissue of the windows ({', '.join(names)})")
-        cls = np.where(labels == names.index(tissue) + 1, 0, -1)
-        roots, _ = _components(cls, connectivity, device)
-        ids, sizes = np.unique(roots[roots >= 0], return_counts=True)
-        if len(ids) > 1:
-            small = (roots >= 0) & (roots != ids[np.argmax(sizes)])
-            before = labels
-            labels = _absorb(labels, roots, small)
-            absorbed += int(np.count_nonzero(labels != before))
     return Segmentation(
-        labels.astype(np.int32), names, win, volume.spacing, volume.origin, src, removed, filled, absorbed
+        labels.astype(np.int32), names, win, volume.spacing, volume.origin, src, removed, filled, absorbed, single
     )
 
 

@@ -358,6 +358,7 @@ class Simulation:
         except Exception:  # the state may be beyond saving; the diagnosis attributes still go in
             fields = None
         writer.write_diagnosis(trip, fields)
+        trip["result"] = writer.path  # for the caller (UnstableError.diagnosis), not stored in the file
         msg = (f"simulation became unstable: {trip['reason']}{where} at step {trip['step']}, t = {trip['time']:.6e} s"
                f"{detail}. The frames written so far are kept in {writer.path} (last good state at "
                f"t = {trip.get('last_good_time', float('nan')):.6e} s). Try: {advice}")

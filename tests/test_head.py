@@ -66,7 +66,7 @@ def test_stopped_case_is_reported_up_to_its_last_good_state(tmp_path, device, mo
 def test_full_resolution_head_has_no_brain_outside_the_skull(name):
     """At 2 mm (levels = 0) the phantom's noise puts scalp voxels into the brain window; with
     single_region = ["brain"] none is left outside the inner table of the skull (the phantom's ellipsoid of
-    semi-axes 75, 95, 85 mm less the 5.5 mm scalp and 5 mm of bone), where they jetted off the wall."""
+    semi-axes 75, 95, 85 mm less the 5.5 mm scalp and 5 mm of bone): in the simple model they jetted off the wall."""
     import numpy as np
 
     from sph_warp import parse_case
@@ -77,9 +77,55 @@ def test_full_resolution_head_has_no_brain_outside_the_skull(name):
     brain = np.asarray(body["material_ids"]) == list(case.materials).index("brain")
     x = body["points"][brain]
     semi = np.array([0.075, 0.095, 0.085]) - 0.0105
-    above_neck = x[:, 2] > 0.0  # below, the brain continues into the foramen region
-    r2 = np.sum((x[above_neck] / semi) ** 2, axis=1)
+    r2 = np.sum((x / semi) ** 2, axis=1)
     assert brain.sum() > 150_000 and np.count_nonzero(r2 > 1.0) == 0
     unfixed = parse_case(text.replace(', single_region = ["brain"]', ""), path).bodies[0]
     x0 = unfixed["points"][np.asarray(unfixed["material_ids"]) == list(case.materials).index("brain")]
-    assert np.count_nonzero(np.sum((x0[x0[:, 2] > 0.0] / semi) ** 2, axis=1) > 1.0) > 100  # the specks it removes
+    assert np.count_nonzero(np.sum((x0 / semi) ** 2, axis=1) > 1.0) > 300  # the specks it removes
+
+
+def test_ejecta_summary_counts_particles_that_outrun_the_impactor(tmp_path):
+    """Four particles, the body at rest and a wall moving at 9.9 m/s (a Nahum-style impactor): the threshold is
+    twice the wall's speed; two particles (bone, brain) are faster, one of them the tripped one."""
+    import h5py
+    import numpy as np
+
+    from sph_warp.studies.head import ejecta_summary
+
+    path = tmp_path / "r.h5"
+    x0 = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.03]])
+    v1 = np.array([[0.0, 5.0, 0.0], [0.0, 30.0, 0.0], [np.nan, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    with h5py.File(path, "w") as f:
+        f["frames/000000/x"] = x0
+        f["frames/000000/v"] = np.zeros_like(x0)
+        f["particles/material_id"] = np.array([0, 0, 1, 1], dtype=np.int32)
+        f["particles"].attrs["material_names"] = ["bone", "brain"]
+        f["walls/motion"] = np.array([[0.0, 0.0, 0.1, 0.0, 0.0, -9.9, 0.0]])
+        g = f.create_group("diagnosis")
+        g.attrs["particle"] = 1
+        g["state/x"] = x0
+        g["state/v"] = v1
+    ej = ejecta_summary(str(path))
+    assert ej["threshold"] == pytest.approx(19.8)
+    assert ej["ejected"] == 2 and ej["ejected_by_material"] == {"bone": 1, "brain": 1}  # NaN counts as escaped
+    assert ej["material"] == "bone" and ej["speed"] == pytest.approx(30.0) and ej["x0"] == [0.01, 0.0, 0.0]
+    np.testing.assert_allclose(ej["box0"], [[0.0, 0.0, 0.0], [0.01, 0.02, 0.0]])
+    with h5py.File(path, "a") as f:
+        del f["walls"]
+    assert ejecta_summary(str(path)) is None  # nothing moved at first: no threshold to compare with
+
+
+def test_study_variant_rows_and_report(tmp_path):
+    """--append adds a table to every case and --label names the rows, folders and report after it."""
+    from sph_warp.studies.head import main
+
+    out = tmp_path / "study"
+    assert main(["--out", str(out), "--cases", "simple", "--levels", "2", "--end-time", "2.0e-5", "--quiet",
+                 "--append", "[density_diffusion]\\ndelta = 0.05", "--label", "dd"]) == 0
+    md = (out / "head_study_dd.md").read_text()
+    assert "| simple+dd | 4" in md and not (out / "head_study.md").exists()
+    case = (out / "simple+dd" / "head_simple.h5")
+    import h5py
+
+    with h5py.File(case) as f:
+        assert "[density_diffusion]\ndelta = 0.05" in f.attrs["case"]

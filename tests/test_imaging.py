@@ -383,7 +383,8 @@ def test_island_removal_and_hole_filling_exact_counts(device):
 def test_single_region_keeps_the_largest_component_only(device):
     """Tissue A: a 10^3 cube, a 3^3 blob in the background and a 2^3 blob inside a 6^3 block of B. With A a single
     region the background blob goes (its faces see background only) and the enclosed one becomes B, whatever a
-    size threshold would say: A = 1000, B = 216, 35 voxels absorbed; B (two regions would be fine) is untouched."""
+    size threshold would say: A = 1000, B = 216, 35 voxels absorbed; B (two regions would be fine) is untouched.
+    It runs before the island removal: a B voxel that only the A speck tied to the B block is then an island."""
     v = np.full((20, 20, 20), -1000.0)
     v[2:12, 2:12, 2:12] = 100.0  # A
     v[15:18, 15:18, 15:18] = 100.0  # A, separate
@@ -393,11 +394,23 @@ def test_single_region_keeps_the_largest_component_only(device):
     assert segment(vol, WINDOWS, device=device).counts() == {"A": 1035, "B": 208}
     seg = segment(vol, WINDOWS, single_region=("A",), device=device)
     assert seg.counts() == {"A": 1000, "B": 216}
-    assert seg.absorbed_voxels == 35
+    assert (seg.single_region_voxels, seg.absorbed_voxels) == (35, 0)
     assert np.all(seg.labels[2:12, 2:12, 2:12] == 1) and np.all(seg.labels[15:18, 15:18, 15:18] == 0)
     assert segment(vol, WINDOWS, single_region=("B",), device=device).counts() == {"A": 1035, "B": 208}
-    with pytest.raises(ValueError, match="'C'"):
+    v[18, 18, 18] = 1000.0  # a B voxel touching only the background A blob
+    vol = Volume(v, 1.0e-3, source="blobs.npy")
+    assert segment(vol, WINDOWS, single_region=("A",), device=device).counts()["B"] == 217
+    seg = segment(vol, WINDOWS, single_region=("A",), min_island_voxels=2, device=device)
+    assert seg.counts() == {"A": 1000, "B": 216} and seg.removed_island_voxels == 1
+    with pytest.raises(InputError, match="blobs.npy.*'C'"):
         segment(vol, WINDOWS, single_region=("C",), device=device)
+    with pytest.warns(UserWarning, match="blobs.npy: single_region: tissue 'B' has no voxel"):
+        segment(Volume(np.full((4, 4, 4), 100.0), 1.0e-3, source="blobs.npy"), WINDOWS, single_region=("B",),
+                device=device)
+    v[2:12, 14:20, 2:12] = 100.0  # a second A region of 600 voxels: absorbed, with a warning
+    with pytest.warns(UserWarning, match="second region of 600 voxels"):
+        seg = segment(Volume(v, 1.0e-3, source="blobs.npy"), WINDOWS, single_region=("A",), device=device)
+    assert seg.counts()["A"] == 1000
 
 
 def test_connected_components_equal_scipy(device):

@@ -2,11 +2,10 @@
 # Batches of GPU work for one lease (after `source .devwarp/b/install.sh` or /opt/devwarp/env.sh).
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
-# Still to measure (open issues 3-5), in the order a short lease should take them:
-#   render head_scale      (issue 4 targets after the cell shading and the reached-cells clear; >= 5e6 head)
-#   head                   (issue 5: simple and precise at 2 mm, the CSF resolved; ~250 s)
-#   tests tradeoff         (PYTEST_ARGS="tests/test_render.py tests/test_imaging.py tests/test_stabilizers.py
-#                           tests/test_stability_study.py"; issue 3's sweep, resumable with TRADEOFF_ARGS=--resume)
+# Still to measure (open issue 4, and reruns), in the order a short lease should take them:
+#   render                 (issue 4: the splat with the memset and the vector atomic as a whole; ~65 s)
+#   head                   (the 2 mm simple and precise runs again with single_region = ["brain"]; ~100 s)
+#   tests                  (PYTEST_ARGS="tests/test_render.py tests/test_imaging.py tests/test_head.py")
 set -u
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
@@ -42,12 +41,12 @@ correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 
       python3 -m sph_warp.studies.stability --out "$out/stability" --device cuda:0 --precision f32 > "$out/stability.txt" 2>&1 ;;
     head)
       # HEAD_APPEND: TOML added to the cases (e.g. '[density_diffusion]\ndelta = 0.1'), HEAD_LABEL: the rows' suffix
-      extra=(); [ -n "${HEAD_APPEND:-}" ] && extra=(--append "$HEAD_APPEND" --label "${HEAD_LABEL:-variant}")
-      hout=/tmp/head${HEAD_LABEL:+_$HEAD_LABEL}
+      lab=${HEAD_LABEL:-${HEAD_APPEND:+variant}}
+      extra=(); [ -n "${HEAD_APPEND:-}" ] && extra=(--append "$HEAD_APPEND" --label "$lab")
+      hout=/tmp/head${lab:+_$lab}
       T ${T_HEAD:-300} python3 -m sph_warp.studies.head --out "$hout" --device cuda:0 \
-        ${HEAD_ARGS:---cases simple,precise --levels 0} "${extra[@]}" --quiet > "$out/head${HEAD_LABEL:+_$HEAD_LABEL}.txt" 2>&1
-      for f in "$hout"/head_study.md "$hout"/head_study.csv; do
-        [ -f "$f" ] && cp "$f" "$out/$(basename "$f" | sed "s/head_study/head_study${HEAD_LABEL:+_$HEAD_LABEL}/")"; done ;;
+        ${HEAD_ARGS:---cases simple,precise --levels 0} "${extra[@]}" --quiet > "$out/head${lab:+_$lab}.txt" 2>&1
+      cp "$hout"/head_study*.md "$hout"/head_study*.csv "$out/" 2>/dev/null ;;
     tradeoff)
       # (a folder of many files: it comes back as one archive, at most 8 files return from $OUT)
       python3 -m sph_warp.studies.tradeoff --out /tmp/tradeoff_gpu --device cuda:0 --max-minutes ${TRADEOFF_MIN:-8} ${TRADEOFF_ARGS:-} \

@@ -73,10 +73,12 @@ def probe_summary(h5_path):
 def ejecta_summary(h5_path, factor=2.0):
     """Where the particles that broke away came from, from a result the watchdog stopped.
 
-    Particles in the diagnosis state faster than `factor` times the fastest initial speed count as ejected (an
-    impact slows the bodies down; nothing in it should outrun the impactor). Returns a dict: threshold [m/s],
-    count, per material, the box of their initial positions [m], and the tripped particle's material, initial
-    position [m] and speed [m/s]."""
+    Particles in the diagnosis state faster than `factor` times the fastest initial speed of the particles and of
+    the walls (a moving impactor) count as ejected: an impact slows things down, nothing in it should outrun the
+    impactor. Returns None without a diagnosis state or when nothing moved at first; else a dict with `threshold`
+    [m/s], `ejected` (their number), and where any: `ejected_by_material` {material: count}, `box0` (lower and
+    upper corner of their initial positions [m]); and for the tripped particle `material`, `x0` (its initial
+    position [m]) and `speed` [m/s]."""
     import h5py
 
     with h5py.File(h5_path) as f:
@@ -89,8 +91,15 @@ def ejecta_summary(h5_path, factor=2.0):
         mid = f["particles/material_id"][:]
         names = [str(n) for n in f["particles"].attrs.get("material_names", [])]
         k = int(g.attrs.get("particle", -1))
+        motion = f["walls/motion"][:] if "walls/motion" in f else None
     name = lambda m: names[m] if m < len(names) else str(m)  # noqa: E731
-    threshold = factor * float(np.max(np.linalg.norm(v0, axis=1)))
+    v_ref = float(np.max(np.linalg.norm(v0, axis=1))) if v0.size else 0.0
+    if motion is not None and motion.shape[0]:
+        walls = motion[0, 1:].reshape(-1, 2, 3)[:, 1]  # per wall: point, velocity
+        v_ref = max(v_ref, float(np.max(np.linalg.norm(walls, axis=1))))
+    if not v_ref > 0.0:
+        return None
+    threshold = factor * v_ref
     speed = np.linalg.norm(np.nan_to_num(v1, nan=np.inf), axis=1)
     sel = speed > threshold
     out = {"threshold": threshold, "ejected": int(np.sum(sel))}
@@ -122,7 +131,7 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
         h5, steps = res.path, res.steps
     except UnstableError as e:
         d = e.diagnosis
-        h5, steps = os.path.join(out_dir, f"{case.name}.h5"), int(d.get("step", -1))
+        h5, steps = d["result"], int(d.get("step", -1))
         stopped = f"at t = {d.get('time', float('nan')) * 1e3:.3f} ms: {d.get('reason', '?')}"
         ej = ejecta_summary(h5)
         if ej:
@@ -137,7 +146,7 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
             print(f"{name}: stopped {stopped}")
     wall = time.perf_counter() - t0
     s = probe_summary(h5)
-    s.update(case=label or name, particles=sim.model.n, steps=steps, wall_s=wall, device=str(sim.device),
+    s.update(case=label or name, model=name, particles=sim.model.n, steps=steps, wall_s=wall, device=str(sim.device),
              end_time=sim.case.simulation["end_time"], spacing=sim.model.spacing,
              tissues=case.bodies[0].get("tissue_counts", {}), stopped=stopped)
     return s
@@ -177,11 +186,12 @@ def scale_run(out_dir, device, spacing, steps, quiet):
             "load_s": t_load, "trip": s.trip()}
 
 
-def write_report(rows, out_dir, extra=""):
+def write_report(rows, out_dir, extra="", suffix=""):
+    """DIR/head_study{suffix}.md and .csv from the rows of run_case; returns the markdown."""
     os.makedirs(out_dir, exist_ok=True)
     keys = ["case", "particles", "spacing", "end_time", "steps", "wall_s", "coup_peak", "coup_time", "contrecoup_min",
             "contrecoup_min_time", "contrecoup_max", "ratio", "peak_force", "device", "stopped"]
-    with open(os.path.join(out_dir, "head_study.csv"), "w", newline="") as f:
+    with open(os.path.join(out_dir, f"head_study{suffix}.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         for r in rows:
@@ -200,14 +210,14 @@ def write_report(rows, out_dir, extra=""):
         if r.get("stopped"):
             lines += ["", f"{r['case']}: the watchdog stopped the run {r['stopped']}. Its row holds the probes up to "
                           "the last good state."]
-    if any(r["case"] == "nahum" for r in rows):
+    if any(r.get("model", r["case"]) == "nahum" for r in rows):
         m = NAHUM_MEASURED
         lines += ["", f"Nahum et al. (1977), experiment 37, measured: coup about +{m['coup_kPa']:.0f} kPa, posterior fossa "
                       f"about {m['contrecoup_kPa']:.0f} kPa, peak force about {m['force_kN']} kN. The model is the synthetic "
                       "phantom, free (no neck), struck along its anterior-posterior axis by a rigid plane with a soft "
                       "penalty contact standing in for the padding; see cases/head_nahum.toml for every caveat."]
     lines += ["", extra] if extra else []
-    with open(os.path.join(out_dir, "head_study.md"), "w") as f:
+    with open(os.path.join(out_dir, f"head_study{suffix}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     return "\n".join(lines)
 
@@ -225,7 +235,8 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=200, help="steps of the scale run")
     p.add_argument("--append", default=None, metavar="TOML",
                    help='text added to every case, e.g. "[density_diffusion]\\ndelta = 0.1" (a literal \\n breaks lines)')
-    p.add_argument("--label", default=None, help="suffix of the rows' names and output folders, e.g. dd")
+    p.add_argument("--label", default=None,
+                   help="suffix of the rows' names, output folders and report (head_study_LABEL.md), e.g. dd")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
@@ -243,7 +254,7 @@ def main(argv=None):
         label = f"{name}+{a.label}" if a.label else name
         rows.append(run_case(name, os.path.join(a.out, label), a.device, a.levels, a.end_time, a.quiet,
                              a.phantom, a.append, label))
-        report = write_report(rows, a.out)  # after every case: a run cut by a time limit keeps the finished ones
+        report = write_report(rows, a.out, suffix=f"_{a.label}" if a.label else "")  # after every case: a run cut by a time limit keeps the finished ones
     print(report)
     return 0
 
