@@ -19,6 +19,9 @@ def test_coarse_head_simple_coup_and_contrecoup(tmp_path, device):
     assert row["coup_time"] > 0.0 and row["contrecoup_min_time"] > 5.0e-5
     # a 4.5 kg head stopping from 30 m/s in about a millisecond: a wall force of order 100 kN
     assert 2.0e4 < row["peak_force"] < 1.0e6
+    # the inclined wall touches the head within the first 0.5 ms; the peaks lie in the contact pulse
+    assert 0.1e-3 < row["pulse_start"] < 0.5e-3 and row["pulse_end"] <= 0.8e-3 + 1e-9
+    assert row["pulse_coup_peak"] == row["coup_peak"] and row["pulse_contrecoup_min"] == row["contrecoup_min"]
     md = write_report([row], str(tmp_path))
     assert "| simple |" in md
     assert os.path.exists(tmp_path / "head_study.md") and os.path.exists(tmp_path / "head_study.csv")

@@ -48,7 +48,10 @@ def case_text(name, levels=None, phantom=None):
 
 def probe_summary(h5_path):
     """Peak pressures [Pa] and times [s] from a head result: dict with coup_peak, coup_time, contrecoup_min,
-    contrecoup_min_time, contrecoup_max, ratio (peak posterior / peak frontal magnitude), peak wall force [N]."""
+    contrecoup_min_time, contrecoup_max, ratio (peak posterior / peak frontal magnitude), coup_end and
+    contrecoup_end (the last rows), peak_force [N], and the same peaks within the contact pulse (pulse_start,
+    pulse_end: the wall force above 5 % of its peak; pulse_coup_peak, pulse_coup_time, pulse_contrecoup_min,
+    pulse_contrecoup_time)."""
     import h5py
 
     with h5py.File(h5_path) as f:
@@ -65,8 +68,21 @@ def probe_summary(h5_path):
         "contrecoup_max": float(cc[:, 1].max()),
         "ratio": float(np.max(np.abs(cc[:, 1])) / max(np.max(np.abs(coup[:, 1])), 1e-30)),
     }
+    out["coup_end"], out["contrecoup_end"] = float(coup[-1, 1]), float(cc[-1, 1])
     if force is not None and force.shape[0]:
-        out["peak_force"] = float(np.max(np.linalg.norm(force[:, 1:4], axis=1)))
+        fm = np.linalg.norm(force[:, 1:4], axis=1)
+        out["peak_force"] = float(np.max(fm))
+        # the contact pulse: from the first to the last row with the wall force above 5 % of its peak (what a
+        # cadaver test's transducers see; pressures that linger after the head has left the wall stay out)
+        on = np.flatnonzero(fm >= 0.05 * fm.max()) if fm.max() > 0.0 else []
+        if len(on):
+            t0, t1 = float(force[on[0], 0]), float(force[on[-1], 0])
+            w = (coup[:, 0] >= t0) & (coup[:, 0] <= t1)
+            if w.any():
+                i, j = np.flatnonzero(w)[np.argmax(coup[w, 1])], np.flatnonzero(w)[np.argmin(cc[w, 1])]
+                out.update(pulse_start=t0, pulse_end=t1, pulse_coup_peak=float(coup[i, 1]),
+                           pulse_coup_time=float(coup[i, 0]), pulse_contrecoup_min=float(cc[j, 1]),
+                           pulse_contrecoup_time=float(cc[j, 0]))
     return out
 
 
@@ -190,7 +206,9 @@ def write_report(rows, out_dir, extra="", suffix=""):
     """DIR/head_study{suffix}.md and .csv from the rows of run_case; returns the markdown."""
     os.makedirs(out_dir, exist_ok=True)
     keys = ["case", "particles", "spacing", "end_time", "steps", "wall_s", "coup_peak", "coup_time", "contrecoup_min",
-            "contrecoup_min_time", "contrecoup_max", "ratio", "peak_force", "device", "stopped"]
+            "contrecoup_min_time", "contrecoup_max", "ratio", "peak_force", "pulse_start", "pulse_end",
+            "pulse_coup_peak", "pulse_coup_time", "pulse_contrecoup_min", "pulse_contrecoup_time", "coup_end",
+            "contrecoup_end", "device", "stopped"]
     with open(os.path.join(out_dir, f"head_study{suffix}.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -206,13 +224,23 @@ def write_report(rows, out_dir, extra="", suffix=""):
                      f"{r['coup_time'] * 1e3:.2f} | {r['contrecoup_min'] / 1e3:.1f} at {r['contrecoup_min_time'] * 1e3:.2f} | "
                      f"{r['contrecoup_max'] / 1e3:.1f} | {r['ratio']:.2f} | {r.get('peak_force', float('nan')) / 1e3:.2f} | "
                      f"{r['steps']} | {r['wall_s']:.1f} | {r['device']} |")
+    pulses = [r for r in rows if "pulse_start" in r]
+    if pulses:
+        lines += ["", "Within the contact pulse (wall force above 5 % of its peak) and at the end of the run:", "",
+                  "| case | pulse [ms] | coup peak [kPa] at [ms] | contrecoup min [kPa] at [ms] | coup at the end [kPa] | "
+                  "contrecoup at the end [kPa] |", "| --- | --- | --- | --- | --- | --- |"]
+        for r in pulses:
+            lines.append(f"| {r['case']} | {r['pulse_start'] * 1e3:.2f} - {r['pulse_end'] * 1e3:.2f} | "
+                         f"{r['pulse_coup_peak'] / 1e3:.1f} at {r['pulse_coup_time'] * 1e3:.2f} | "
+                         f"{r['pulse_contrecoup_min'] / 1e3:.1f} at {r['pulse_contrecoup_time'] * 1e3:.2f} | "
+                         f"{r['coup_end'] / 1e3:.1f} | {r['contrecoup_end'] / 1e3:.1f} |")
     for r in rows:
         if r.get("stopped"):
             lines += ["", f"{r['case']}: the watchdog stopped the run {r['stopped']}. Its row holds the probes up to "
                           "the last good state."]
     if any(r.get("model", r["case"]) == "nahum" for r in rows):
         m = NAHUM_MEASURED
-        lines += ["", f"Nahum et al. (1977), experiment 37, measured: coup about +{m['coup_kPa']:.0f} kPa, posterior fossa "
+        lines += ["", f"Nahum et al. (1977), experiment 37, measured (during the blow): coup about +{m['coup_kPa']:.0f} kPa, posterior fossa "
                       f"about {m['contrecoup_kPa']:.0f} kPa, peak force about {m['force_kN']} kN. The model is the synthetic "
                       "phantom, free (no neck), struck along its anterior-posterior axis by a rigid plane with a soft "
                       "penalty contact standing in for the padding; see cases/head_nahum.toml for every caveat."]
