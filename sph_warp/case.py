@@ -198,8 +198,9 @@ BODY = Table(
 
 
 def _wall_check(out, key, ctx):
-    n = np.asarray(out["normal"])
-    out["normal"] = list(n / np.linalg.norm(n))
+    n = np.asarray(out["normal"], dtype=np.float64)
+    n = n / np.max(np.abs(n))  # first to the largest component: 1e200 and 1e-200 components normalise too
+    out["normal"] = [float(v) for v in n / np.linalg.norm(n)]
     if out["velocity"] is None:
         out["velocity"] = [0.0] * len(n)
 

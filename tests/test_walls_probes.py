@@ -120,3 +120,15 @@ material = "soft"
                 p, vm = fr["pressure"][:][m], fr["von_mises"][:][m]
                 np.testing.assert_allclose(row[1:], [p.mean(), p.min(), p.max(), vm.mean(), vm.max()], rtol=1e-10, atol=1e-6)
         assert f["probes/top"][:, 3].max() > 1.0e5  # the impactor pressed the top
+
+
+@pytest.mark.parametrize("point,normal,expect", [
+    ("[0.0, 6.0e-3]", "[0.0, -3.0]", [0.0, -1.0]),
+    ("[-1.0e-3, -1.0e-3]", "[1.0e200, 1.0e200]", [0.5**0.5, 0.5**0.5]),
+    ("[11.0e-3, 0.0]", "[-1.0e-200, 0.0]", [-1.0, 0.0]),
+])
+def test_wall_normal_is_normalised_whatever_its_scale(point, normal, expect):
+    """A normal of any length, even one whose square would overflow or underflow, loads as the unit vector
+    (it used to become the zero vector for components of 1e200)."""
+    case = parse_case(BLOCK + f"\n[[walls]]\npoint = {point}\nnormal = {normal}\n")
+    np.testing.assert_allclose(case.walls[0]["normal"], expect, rtol=1e-15)
