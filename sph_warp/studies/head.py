@@ -137,7 +137,7 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
 
     path, text = case_text(name, levels, phantom)
     if append:
-        text += "\n" + append.replace("\\n", "\n") + "\n"
+        text += "\n" + append + "\n"
     case = parse_case(text, path)
     t0 = time.perf_counter()
     sim = Simulation(case, device=device, end_time=end_time)
@@ -277,11 +277,12 @@ def main(argv=None):
         return 0
     rows = []
     report = ""
+    append = a.append.replace("\\n", "\n") if a.append else None  # the command line's literal \n breaks lines
     for name in a.cases.split(","):
         name = name.strip()
         label = f"{name}+{a.label}" if a.label else name
         rows.append(run_case(name, os.path.join(a.out, label), a.device, a.levels, a.end_time, a.quiet,
-                             a.phantom, a.append, label))
+                             a.phantom, append, label))
         report = write_report(rows, a.out, suffix=f"_{a.label}" if a.label else "")  # after every case: a run cut by a time limit keeps the finished ones
     print(report)
     return 0
