@@ -13,3 +13,15 @@ scene compiles only the terms it uses.
 - operators:  gradient operators of seed 001 (SPH1, SPH2, MPS, MLS, kernel-gradient corrected)
 - render:     particle-to-grid splat, volume ray caster, slices
 """
+
+import warp as wp
+
+__all__ = ["forward_module"]
+
+
+def forward_module(name):
+    """The Warp module `name`, set to build forward kernels only: nothing in sph_warp is differentiated, and
+    the adjoint kernels would about double every compile (the CPU test suite's first run, each new scene)."""
+    module = wp.get_module(name)
+    module.options["enable_backward"] = False
+    return module

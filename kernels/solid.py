@@ -28,6 +28,7 @@ from . import materials as M
 from .materials import make_material_funcs
 from .smoothing import SUPPORT_FACTOR, make_smoothing
 from .tensor import make_inverse_or_identity, make_tensor_funcs
+from . import forward_module
 
 __all__ = ["CTRL", "ISTATE", "TRIP", "MAX_TRIP_IDS", "make_solid_kernels"]
 
@@ -93,7 +94,7 @@ def make_solid_kernels(cfg):
     friction, constraints, artificial_stress, density_diffusion (bools), gradient_correction ('none' | 'shepard' |
     'kernel_gradient' | 'mls').
     """
-    module = wp.get_module(cfg.module)
+    module = forward_module(cfg.module)
     real = cfg.real
     dim = cfg.dim
     vec3 = wp.types.vector(3, dtype=real)

@@ -43,6 +43,7 @@ import warp as wp
 
 from .errors import InputError
 from .kernels.voxels import make_ccl_kernels, make_haar_kernels, make_window_kernels
+from .kernels import forward_module
 
 __all__ = [
     "Volume",
@@ -632,7 +633,7 @@ def _real(precision):
 def _haar_kernels(real):
     key = ("haar", real.__name__)
     if key not in _CACHE:
-        _CACHE[key] = make_haar_kernels(real, wp.get_module(f"sph_warp_voxels_haar_{real.__name__}"))
+        _CACHE[key] = make_haar_kernels(real, forward_module(f"sph_warp_voxels_haar_{real.__name__}"))
     return _CACHE[key]
 
 
@@ -710,7 +711,7 @@ def haar_downsample(volume, levels=1, device="cpu", precision="f32"):
 def _ccl_kernels(connectivity):
     key = ("ccl", connectivity)
     if key not in _CACHE:
-        _CACHE[key] = make_ccl_kernels(connectivity, wp.get_module(f"sph_warp_voxels_ccl{connectivity}"))
+        _CACHE[key] = make_ccl_kernels(connectivity, forward_module(f"sph_warp_voxels_ccl{connectivity}"))
     return _CACHE[key]
 
 
@@ -925,7 +926,7 @@ def segment(
     names = tuple(win)
     k = _CACHE.get(("windows",))
     if k is None:
-        k = _CACHE[("windows",)] = make_window_kernels(wp.float32, wp.get_module("sph_warp_voxels_windows_float32"))
+        k = _CACHE[("windows",)] = make_window_kernels(wp.float32, forward_module("sph_warp_voxels_windows_float32"))
     lo = np.array([_f32_ceil(win[n][0]) for n in names], dtype=np.float32)
     hi = np.array([_f32_ceil(win[n][1]) for n in names], dtype=np.float32)
     n = volume.data.size

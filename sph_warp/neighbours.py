@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.neighbours import make_interpolation_kernels, make_neighbour_kernels
+from .kernels import forward_module
 
 __all__ = ["grid_for_points", "NeighbourList", "neighbour_list", "interpolate"]
 
@@ -19,7 +20,7 @@ _CACHE = {}
 def _kernels(real):
     key = ("nbr", real.__name__)
     if key not in _CACHE:
-        _CACHE[key] = make_neighbour_kernels(real, wp.get_module(f"sph_warp_neighbours_{real.__name__}"))
+        _CACHE[key] = make_neighbour_kernels(real, forward_module(f"sph_warp_neighbours_{real.__name__}"))
     return _CACHE[key]
 
 
@@ -78,7 +79,7 @@ def interpolate(x, vol, f, y, h, kind="cubic_spline", dim=3, shepard=True, devic
     real = wp.float64 if precision == "f64" else wp.float32
     key = ("interp", kind, dim, real.__name__)
     if key not in _CACHE:
-        _CACHE[key] = make_interpolation_kernels(kind, dim, real, wp.get_module(f"sph_warp_interp_{kind}_{dim}_{real.__name__}"))
+        _CACHE[key] = make_interpolation_kernels(kind, dim, real, forward_module(f"sph_warp_interp_{kind}_{dim}_{real.__name__}"))
     k = _CACHE[key]
     npr = np.float64 if precision == "f64" else np.float32
     grid, xa = grid_for_points(x, 2.0 * h, dim, device, real)

@@ -18,6 +18,7 @@ import warp as wp
 from .kernels.operators import METHODS, SOLVER_METHODS, make_gradient_kernel
 from .kernels.smoothing import KERNELS, SUPPORT_FACTOR
 from .neighbours import grid_for_points
+from .kernels import forward_module
 
 __all__ = ["METHODS", "SOLVER_METHODS", "KERNELS", "gradient", "gradient_kernel", "mps_number_density"]
 
@@ -31,7 +32,7 @@ def gradient_kernel(method, kernel="quartic", dim=2, precision="f64"):
     k = _CACHE.get(key)
     if k is None:
         name = "sph_warp_operators_" + hashlib.sha1(repr(key).encode()).hexdigest()[:12]
-        k = make_gradient_kernel(method, kernel, int(dim), real, wp.get_module(name))
+        k = make_gradient_kernel(method, kernel, int(dim), real, forward_module(name))
         _CACHE[key] = k
     return k
 
