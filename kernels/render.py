@@ -18,33 +18,43 @@ trilinear weights and the kernel weights are all >= 0), so an interpolated value
 the particle values that reach the cell. That property makes the empty-space skipping below exact, and it
 removes the normalisation pass over the whole grid.
 
-The splat: scatter, not gather
-------------------------------
+The splat: a sorted scatter
+---------------------------
 An exact SPH sum at every node costs N (4 pi / 3) (2h / dx)^3 particle-node pairs whichever side loops; the
-choice is about what each pair costs. We scatter: one thread per particle, taken in the cell order of a
-`wp.HashGrid` over the particles (`hash_grid_point_id`), so that the threads of a warp are neighbours in
-space and their atomic adds land in the same L2 lines. A thread visits only the nodes inside its support
-sphere (each x-row's node range comes from the sphere, so no candidate is wasted; the innermost loop runs
-along x, the contiguous axis) and adds (V f W, V W) with one vec2 atomic per node. A gather (a thread per
-node querying the hash grid) needs no atomics but pays a 27-cell query per node and 27 / (4 pi / 3) = 6.4
-candidates per useful pair: at the h/dx ~ 1-2 where the renderer is used most that is several times the scatter's work
-(an estimate from the operation counts, not a measurement; the gather would make the GPU sums bitwise
-deterministic, which the float atomics are not).
+choice is about what each pair costs. We scatter: one thread per particle adds (V f W, V W) to every node
+inside its support sphere (each x-row's node range comes from the sphere, so no candidate node is wasted; the
+innermost loop runs along x, the contiguous axis), two neighbouring nodes per 16-byte atomic add where the
+alignment allows (one 8-byte add otherwise). The particles are first sorted by sort cell (BRICK^3 nodes, the
+macro cells' size; z slowest) with a counting sort (`bin_particles` counts and ranks them, `place_particles`
+writes their grid coordinates, volume and value in cell order), so that the threads of a warp are neighbours
+in space and their atomics land in the same cache lines; the sorted particles of each cell also give the
+macro cells' value ranges without atomics (`macro_ranges`, below).
+
+On a GPU the memset that clears the grid runs on a second stream while the particles are sorted (both are
+memory traffic the other does not wait for); the scatter waits for both. Measured on an H200 at 512^3 (h = dx):
+splitting memset and scatter into 2-16 slabs of z layers, each scatter waiting for its slab's memset only, was
+slower (1.18-1.41 ms against 1.16); so was clearing only the macro cells in use (its index arithmetic costs more
+than the writes it saves when the bodies fill ~40 % of the box).
+
+A gather (a thread per node querying the neighbours) needs no atomics but evaluates every candidate particle
+at every node: with the baseline's stencil (h = dx, 34 nodes per particle, 10^6 particles on 512^3) a
+tile-by-tile gather measured 5 ms on an H200 against the scatter's 1.4, the useful pairs being a few per cent
+of those evaluated; a scatter into shared-memory tiles, each written out once, was no faster (5.7 ms; float
+atomics on shared memory are, as far as we know, compare-and-swap loops on this GPU). On a GPU the float atomics add in any order (sums equal to rounding); on the CPU,
+where Warp runs a launch serially, the sums are bitwise reproducible.
 
 The voxel size relative to h decides the cost. An SPH field carries no detail finer than h, so dx ~ h/2
 (4.2 * 4^3 = 270 nodes per particle) samples it fully; a finer grid costs (h/dx)^3 more for a smoother
 picture of the same function (sph_warp.movie picks dx = h/2 by default). With the naive baseline's stencil
-(support 2 voxels, h = dx) a particle touches ~34 nodes, so 10^6 particles make ~7e7 atomic adds; with
-clearing the 512^3 grid (a 1 GiB memset, ~0.4 ms at H100 bandwidth) and the hash-grid sort that is the
-~1 ms target. With the simulation's h on the same grid (h ~ 4.8 dx for 10^6 particles in the baseline's
-ball) it is 3.7e9 pairs and the splat is bound by atomic throughput; the benchmark
-(sph_warp.render_bench) times both.
+(support 2 voxels, h = dx) a particle touches ~34 nodes; the benchmark (sph_warp.render_bench) times that and
+the simulation's h on the same grid.
 
 Empty-space skipping
 --------------------
-Macro cells of BRICK^3 cells (BRICK = 4). `bin_values` records per macro cell the min/max of the values of
-the particles that lie in it; `dilate` widens that by r = ceil(2h / (BRICK dx)) macro cells (a particle in
-macro cell m reaches a node of the range [m'B, m'B + B] that cell m' reads only if |m' - m| <= r), so that
+Macro cells of BRICK^3 cells (BRICK = 4). `macro_ranges` records per macro cell the min/max of the values of
+the particles that lie within r = ceil(2h / (BRICK dx)) macro cells of it (for r > 1 those in it, then `dilate`
+widens by r; a particle in macro cell m reaches a node of the range [m'B, m'B + B] that cell m' reads only if
+|m' - m| <= r), so that
 each macro cell holds a conservative [min, max] of every value that trilinear sampling inside it can return,
 and max < min marks a cell no particle reaches. `visibility` turns this into a flag per macro cell for one
 transfer function (max opacity over the table entries in [min, max], from a precomputed range-max table),
@@ -65,6 +75,7 @@ __all__ = ["BRICK", "DEN_EPS", "BIG", "make_splat_kernels", "make_grid_kernels",
 
 BRICK = 4
 """Cells per macro-cell edge (empty-space skipping)."""
+
 
 DEN_EPS = 1.0e-6
 """Coverage S1 below which a sample counts as empty (no particle within reach)."""
@@ -228,6 +239,28 @@ def add_pair(sums: wp.array3d(dtype=wp.vec2f), k: int, j: int, i: int, v: wp.vec
     ...
 
 
+# Two neighbouring nodes (i, i + 1) in one 16-byte red.global.add.v4.f32 (sm_90+); node i must be 16-byte
+# aligned (an even flat index: the allocation is 256-byte aligned). A zero weight adds zeros, except that a NaN
+# value times a zero weight would spread a non-finite value past its support: those lanes add 0 instead.
+_ADD_TWO_PAIRS = """
+wp::vec2f* p = wp::address(sums, k, j, i);
+float a0 = v.c[1] > 0.0f ? v.c[0] : 0.0f;
+float a2 = v.c[3] > 0.0f ? v.c[2] : 0.0f;
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("{ .reg .u64 g; cvta.to.global.u64 g, %0; red.global.add.v4.f32 [g], {%1, %2, %3, %4}; }"
+             :: "l"(p), "f"(a0), "f"(v.c[1]), "f"(a2), "f"(v.c[3]) : "memory");
+#else
+if (v.c[1] > 0.0f) wp::atomic_add(p, wp::vec2f(a0, v.c[1]));
+if (v.c[3] > 0.0f) wp::atomic_add(p + 1, wp::vec2f(a2, v.c[3]));
+#endif
+"""
+
+
+@wp.func_native(_ADD_TWO_PAIRS)
+def add_two_pairs(sums: wp.array3d(dtype=wp.vec2f), k: int, j: int, i: int, v: wp.vec4f):  # noqa: D103 (native)
+    ...
+
+
 def make_splat_kernels(kind, dim, real, module):
     """Particle-side kernels for one smoothing kernel `kind`, dimension `dim` (2|3) and particle scalar type
     `real` (the volume grid is float32 whatever `real` is).
@@ -236,13 +269,17 @@ def make_splat_kernels(kind, dim, real, module):
     - cast_int(src int32) -> real (material ids)
     - strided_sample(f, stride) -> out[i] = f[i stride] (float32)
     - bounding_box(x, n, chunk) -> out[0:3] = min, out[3:6] = max [m] (float32)
-    - bin_values(x, f, ...) -> per macro cell min/max of the values of the particles in it
-    - scatter(grid, x, V, f, ...) -> atomically add (V f W, V W) to every node within 2h (see module doc)
+    - bin_particles(x, ...) -> sort cell (BRICK^3 nodes) of each particle, its rank in the cell, the counts
+    - place_particles(...) -> (grid coordinates, V) and f of the particles in sort-cell order
+    - macro_ranges(...) -> per macro cell the min/max of the values of the particles within r cells
+    - scatter(...) -> atomically add (V f W, V W) of every particle to the nodes within 2h (see module doc)
     """
     vec3 = wp.types.vector(3, dtype=real)
+    vec4 = wp.types.vector(4, dtype=real)
     W, _ = make_smoothing(kind, dim, real, module)
     support = SUPPORT_FACTOR
     B = BRICK
+    INV_B = 1.0 / B  # (multiplying by it, not dividing by real(B): Warp 1.19 types the constant B once per kernel)
 
     @wp.kernel(module=module)
     def particle_volume(m: wp.array(dtype=real), rho: wp.array(dtype=real), vol: wp.array(dtype=real)):
@@ -286,85 +323,166 @@ def make_splat_kernels(kind, dim, real, module):
         return g
 
     @wp.kernel(module=module)
-    def bin_values(
+    def bin_particles(
         x: wp.array(dtype=vec3),
-        f: wp.array(dtype=real),
         lo: vec3,
         inv_dx: real,
         dims: wp.vec3i,
+        reach: real,
+        nbins: wp.vec3i,
+        # outputs
+        bin_of: wp.array(dtype=wp.int32),
+        rank: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+    ):
+        """Count sort, first pass: the sort cell of each particle (-1: non-finite position, left out) and its
+        rank among the cell's particles."""
+        i = wp.tid()
+        p = x[i]
+        t = int(-1)
+        if wp.isfinite(p):
+            g = grid_coords(p, lo, inv_dx, dims, reach)
+            fa = wp.clamp(int(wp.floor(g[0] * real(INV_B))), 0, nbins[0] - 1)
+            fb = wp.clamp(int(wp.floor(g[1] * real(INV_B))), 0, nbins[1] - 1)
+            fc = wp.clamp(int(wp.floor(g[2] * real(INV_B))), 0, nbins[2] - 1)
+            t = (fc * nbins[1] + fb) * nbins[0] + fa
+            rank[i] = wp.atomic_add(counts, t, 1)
+        bin_of[i] = t
+
+    @wp.kernel(module=module)
+    def place_particles(
+        x: wp.array(dtype=vec3),
+        vol: wp.array(dtype=real),
+        f: wp.array(dtype=real),
+        bin_of: wp.array(dtype=wp.int32),
+        rank: wp.array(dtype=wp.int32),
+        starts: wp.array(dtype=wp.int32),
+        lo: vec3,
+        inv_dx: real,
+        dims: wp.vec3i,
+        reach: real,
+        # outputs
+        pg: wp.array(dtype=vec4),
+        pf: wp.array(dtype=real),
+    ):
+        """Count sort, second pass: (grid coordinates, V) and f of each particle at its place in cell order."""
+        i = wp.tid()
+        t = bin_of[i]
+        if t >= 0:
+            s = starts[t] + rank[i]
+            g = grid_coords(x[i], lo, inv_dx, dims, reach)
+            pg[s] = vec4(g[0], g[1], g[2], vol[i])
+            pf[s] = f[i]
+
+    @wp.func(module=module)
+    def bin_span(m: int, r: int, md: int, nb: int):
+        """Sort cells b along one axis whose macro cell min(b, md - 1) lies within r of macro cell m."""
+        hi = m + r
+        if hi >= md - 1:
+            hi = nb - 1
+        return wp.max(m - r, 0), hi
+
+    @wp.kernel(module=module)
+    def macro_ranges(
+        starts: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        pf: wp.array(dtype=real),
+        nbins: wp.vec3i,
         mdims: wp.vec3i,
+        r: int,
         # outputs
         mn: wp.array3d(dtype=wp.float32),
         mx: wp.array3d(dtype=wp.float32),
     ):
-        i = wp.tid()
-        p = x[i]
-        if not wp.isfinite(p):
-            return
-        g = grid_coords(p, lo, inv_dx, dims, real(0.0))
-        a = wp.clamp(int(wp.floor(g[0] / real(B))), 0, mdims[0] - 1)
-        b = wp.clamp(int(wp.floor(g[1] / real(B))), 0, mdims[1] - 1)
-        c = wp.clamp(int(wp.floor(g[2] / real(B))), 0, mdims[2] - 1)
-        v = wp.float32(f[i])
-        if wp.isfinite(v):
-            wp.atomic_min(mn, c, b, a, v)
-            wp.atomic_max(mx, c, b, a, v)
-        else:  # the particle still writes (non-finite) nodes: its cell must not be skipped as empty
-            wp.atomic_min(mn, c, b, a, -BIG)
-            wp.atomic_max(mx, c, b, a, BIG)
+        """Min/max of the values of the particles in the macro cells within r of each macro cell (a sort cell is
+        a macro cell; the last macro cell of an axis also holds the sort cell past it), read from the sorted
+        particles: no atomics. max < min: no particle there. A non-finite value spans (-BIG, BIG): its nodes
+        must not be skipped."""
+        m = wp.tid()
+        a = m % mdims[0]
+        b = (m / mdims[0]) % mdims[1]
+        c = m / (mdims[0] * mdims[1])
+        lo_v = float(BIG)
+        hi_v = float(-BIG)
+        a0, a1 = bin_span(a, r, mdims[0], nbins[0])
+        b0, b1 = bin_span(b, r, mdims[1], nbins[1])
+        c0, c1 = bin_span(c, r, mdims[2], nbins[2])
+        for cc in range(c0, c1 + 1):
+            for bb in range(b0, b1 + 1):
+                row = (cc * nbins[1] + bb) * nbins[0]
+                for q in range(starts[row + a0], starts[row + a1] + counts[row + a1]):
+                    v = wp.float32(pf[q])
+                    if wp.isfinite(v):
+                        lo_v = wp.min(lo_v, v)
+                        hi_v = wp.max(hi_v, v)
+                    else:
+                        lo_v = -BIG
+                        hi_v = BIG
+        mn[c, b, a] = lo_v
+        mx[c, b, a] = hi_v
 
     @wp.kernel(module=module)
     def scatter(
-        grid: wp.uint64,
-        x: wp.array(dtype=vec3),
-        vol: wp.array(dtype=real),
-        f: wp.array(dtype=real),
-        lo: vec3,
-        dx: real,
+        pg: wp.array(dtype=vec4),
+        pf: wp.array(dtype=real),
+        starts: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
         dims: wp.vec3i,
+        dx: real,
         h: real,
         # outputs
         sums: wp.array3d(dtype=wp.vec2f),
     ):
-        p = wp.hash_grid_point_id(grid, wp.tid())  # cell order: a warp works on neighbouring particles
-        if p < 0:
+        """Add (V f W, V W) of sorted particle tid (cell order: a warp works on neighbours) to every node within
+        its support sphere (each x-row's node range comes from the sphere); the sorted particles end at the
+        last sort cell's end (particles with a non-finite position were left out)."""
+        c = wp.tid()
+        last = starts.shape[0] - 1
+        if c >= starts[last] + counts[last]:
             return
-        xp = x[p]
-        if not wp.isfinite(xp):
-            return
+        gv = pg[c]
         R = real(support) * h
         R2 = R * R
         inv_dx = real(1.0) / dx
         rg = R * inv_dx
-        g = grid_coords(xp, lo, inv_dx, dims, rg)
-        vp = vol[p]
-        fp = f[p]
-        k0 = wp.max(int(wp.ceil(g[2] - rg)), 0)
-        k1 = wp.min(int(wp.floor(g[2] + rg)), dims[2] - 1)
-        for k in range(k0, k1 + 1):
-            dz = (real(k) - g[2]) * dx
+        kl = wp.max(int(wp.ceil(gv[2] - rg)), 0)
+        kh = wp.min(int(wp.floor(gv[2] + rg)), dims[2] - 1)
+        fp = pf[c]
+        for k in range(kl, kh + 1):
+            dz = (real(k) - gv[2]) * dx
             rz2 = R2 - dz * dz
             if rz2 > real(0.0):
                 ry = wp.sqrt(rz2) * inv_dx
-                j0 = wp.max(int(wp.ceil(g[1] - ry)), 0)
-                j1 = wp.min(int(wp.floor(g[1] + ry)), dims[1] - 1)
+                j0 = wp.max(int(wp.ceil(gv[1] - ry)), 0)
+                j1 = wp.min(int(wp.floor(gv[1] + ry)), dims[1] - 1)
                 for j in range(j0, j1 + 1):
-                    dy = (real(j) - g[1]) * dx
+                    dy = (real(j) - gv[1]) * dx
                     ryz2 = dz * dz + dy * dy
                     rx2 = R2 - ryz2
                     if rx2 > real(0.0):
                         rx = wp.sqrt(rx2) * inv_dx
-                        i0 = wp.max(int(wp.ceil(g[0] - rx)), 0)
-                        i1 = wp.min(int(wp.floor(g[0] + rx)), dims[0] - 1)
-                        for i in range(i0, i1 + 1):
-                            ddx = (real(i) - g[0]) * dx
+                        i0 = wp.max(int(wp.ceil(gv[0] - rx)), 0)
+                        i1 = wp.min(int(wp.floor(gv[0] + rx)), dims[0] - 1)
+                        row = (k * dims[1] + j) * dims[0]  # flat index of node (0, j, k)
+                        i = i0
+                        while i <= i1:
+                            ddx = (real(i) - gv[0]) * dx
                             # seed 001 eq (9): numerator V f W and Shepard denominator V W
-                            w = vp * W(wp.sqrt(ryz2 + ddx * ddx), h)
-                            if w > real(0.0):
-                                add_pair(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
+                            w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
+                            if (row + i) % 2 == 0 and i < i1:  # nodes i, i + 1 in one 16-byte red
+                                ddx2 = ddx + dx
+                                w2 = gv[3] * W(wp.sqrt(ryz2 + ddx2 * ddx2), h)
+                                add_two_pairs(sums, k, j, i, wp.vec4f(wp.float32(w * fp), wp.float32(w),
+                                                                      wp.float32(w2 * fp), wp.float32(w2)))
+                                i += 2
+                            else:
+                                if w > real(0.0):
+                                    add_pair(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
+                                i += 1
 
-    return SimpleNamespace(vec3=vec3, particle_volume=particle_volume, cast_int=cast_int, strided_sample=strided_sample,
-                           bounding_box=bounding_box, bin_values=bin_values, scatter=scatter, module=module)
+    return SimpleNamespace(vec3=vec3, vec4=vec4, particle_volume=particle_volume, cast_int=cast_int,
+                           strided_sample=strided_sample, bounding_box=bounding_box, bin_particles=bin_particles,
+                           place_particles=place_particles, macro_ranges=macro_ranges, scatter=scatter, module=module)
 
 
 # ---------------------------------------------------------------------------------------------------- grid side
@@ -395,6 +513,32 @@ def make_grid_kernels(module):
                         hi_v = wp.max(hi_v, v)
         mn[c, b, a] = lo_v
         mx[c, b, a] = hi_v
+
+    @wp.kernel(module=module)
+    def dilate_box(
+        src_mn: wp.array3d(dtype=wp.float32),
+        src_mx: wp.array3d(dtype=wp.float32),
+        r: int,
+        mdims: wp.vec3i,
+        # outputs
+        dst_mn: wp.array3d(dtype=wp.float32),
+        dst_mx: wp.array3d(dtype=wp.float32),
+    ):
+        """Min/max over the (2r + 1)^3 macro cells around (one launch; for small r, where the separable filter
+        below costs more in memory traffic than it saves in reads). 1D launch."""
+        m = wp.tid()
+        a = m % mdims[0]
+        b = (m / mdims[0]) % mdims[1]
+        c = m / (mdims[0] * mdims[1])
+        lo_v = float(BIG)
+        hi_v = float(-BIG)
+        for cc in range(wp.max(c - r, 0), wp.min(c + r, mdims[2] - 1) + 1):
+            for bb in range(wp.max(b - r, 0), wp.min(b + r, mdims[1] - 1) + 1):
+                for aa in range(wp.max(a - r, 0), wp.min(a + r, mdims[0] - 1) + 1):
+                    lo_v = wp.min(lo_v, src_mn[cc, bb, aa])
+                    hi_v = wp.max(hi_v, src_mx[cc, bb, aa])
+        dst_mn[c, b, a] = lo_v
+        dst_mx[c, b, a] = hi_v
 
     @wp.kernel(module=module)
     def dilate(
@@ -568,7 +712,7 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate,
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, dilate_box=dilate_box, 
                            visibility=visibility, slice_image=slice_image, node_values=node_values, iso_field=iso_field,
                            iso_vertices=iso_vertices, orient_triangles=orient_triangles, module=module)
 

@@ -26,6 +26,7 @@ import warp as wp
 
 from .kernels.render import BIG, BRICK, make_grid_kernels, make_raycast_kernel, make_splat_kernels
 from .kernels.smoothing import KERNELS, SUPPORT_FACTOR
+from .kernels import forward_module
 
 __all__ = [
     "COLORMAPS",
@@ -347,13 +348,13 @@ def _module_name(prefix, *config):
 def _splat_kernels(kind, dim, real):
     key = ("splat", kind, dim, real.__name__)
     if key not in _CACHE:
-        _CACHE[key] = make_splat_kernels(kind, dim, real, wp.get_module(_module_name("splat", *key)))
+        _CACHE[key] = make_splat_kernels(kind, dim, real, forward_module(_module_name("splat", *key)))
     return _CACHE[key]
 
 
 def _grid_kernels():
     if "grid" not in _CACHE:
-        _CACHE["grid"] = make_grid_kernels(wp.get_module(_module_name("grid", 1)))
+        _CACHE["grid"] = make_grid_kernels(forward_module(_module_name("grid", 1)))
     return _CACHE["grid"]
 
 
@@ -376,7 +377,7 @@ def shading_mode(shading):
 def _raycast_kernel(shading, skip_empty):
     key = ("raycast", shading_mode(shading), bool(skip_empty))
     if key not in _CACHE:
-        _CACHE[key] = make_raycast_kernel(key[1], key[2], wp.get_module(_module_name(*key)))
+        _CACHE[key] = make_raycast_kernel(key[1], key[2], forward_module(_module_name(*key)))
     return _CACHE[key]
 
 
@@ -480,8 +481,8 @@ class VolumeRenderer:
         self._version = 0
         self._vis_key = None
         self._tf_cache = {}
-        self._grid = None
         self._scratch = {}
+        self._side = None  # the side stream of the splat's memset (GPU)
         self.set_bounds(lo, hi)
 
     # ------------------------------------------------------------------ geometry
@@ -546,17 +547,6 @@ class VolumeRenderer:
         return wp.vec3i(*self.dims), wp.vec3i(*self.mdims)
 
     # ------------------------------------------------------------------ filling the grid
-    def _hash_grid(self, real, h, x):
-        cell = SUPPORT_FACTOR * h
-        ext = self.hi - self.lo
-        dims = [min(max(1, int(math.ceil(ext[a] / cell)) + 1), 128) if a < self.dim else 1 for a in range(3)]
-        key = (real.__name__, tuple(dims))
-        if self._grid is None or self._grid[0] != key:
-            self._grid = (key, wp.HashGrid(*dims, device=self.device, dtype=real))
-        grid = self._grid[1]
-        grid.build(x, cell)
-        return grid
-
     def scratch_array(self, name, n, dtype):
         """A device array of n entries kept between calls under `name` (grown when too small)."""
         a = self._scratch.get(name)
@@ -565,14 +555,14 @@ class VolumeRenderer:
             self._scratch[name] = a
         return a[:n]
 
-    def splat(self, x, values, volume, h, kernel="cubic_spline", grid=None):
+    def splat(self, x, values, volume, h, kernel="cubic_spline"):
         """Fill the grid with the SPH interpolation of particle `values` (any unit; int32 is converted) at
         positions x [m] (Warp vec3 array, f32 or f64), particle volumes `volume` = m/rho [m^3] (m^2 in 2D),
         smoothing length h [m] and the simulation's kernel. Everything stays on the device.
 
-        `grid`: an optional wp.HashGrid already built over x (e.g. the solver's); it only orders the threads.
-        Without it a grid sized to the box is built here (same order for the same positions, so a stored
-        frame and the live render of that step give the same image)."""
+        Every node is written (no particle within 2h: zeros), so nothing of an earlier splat or loaded volume
+        remains. On the CPU the sums are bitwise reproducible; on a GPU equal to float rounding (the atomics add
+        in any order)."""
         if kernel not in KERNELS:
             raise ValueError(f"unknown smoothing kernel {kernel!r}; choose one of {', '.join(KERNELS)}")
         if not h > 0.0:
@@ -588,40 +578,75 @@ class VolumeRenderer:
             values = cast
         if values.dtype != real or volume.dtype != real:
             raise TypeError(f"values and volume must be {real.__name__} arrays like x")
-        if grid is None:
-            grid = self._hash_grid(real, h, x)
         dims, mdims = self._args()
+        nbins = tuple(-(-d // BRICK) for d in self.dims)  # the particles' sort cells (BRICK^3 nodes)
+        n_bins = nbins[0] * nbins[1] * nbins[2]
         lo = k.vec3(*map(float, self.lo))
-        # a full memset: on the H100 it beat clearing only the macro cells the last splat reached (0.66 ms at
-        # 512^3, 5.5 ms at 1024^3 with the bench's ball filling 38 % of the box; the memset about 0.4 and 2.9 ms)
-        self.sums.zero_()
-        self.macro_min.fill_(BIG)
-        self.macro_max.fill_(-BIG)
-        wp.launch(k.bin_values, dim=n, inputs=[x, values, lo, real(1.0 / self.dx), dims, mdims],
-                  outputs=[self.macro_min, self.macro_max], device=self.device)
-        # a particle in macro cell m reaches the nodes [m'B, m'B + B] that cell m' reads iff |m' - m| <= r
-        # (the relative margin covers the rounding of the scatter's own float reach: when 2h/(B dx) is an integer
-        # a node a hair beyond it could get a tiny weight in a cell the ray caster would skip)
+        inv_dx = real(1.0 / self.dx)
+        reach = real(SUPPORT_FACTOR * h / self.dx)  # support radius [nodes]
+        counts = self.scratch_array("bin_counts", n_bins, wp.int32)
+        starts = self.scratch_array("bin_starts", n_bins, wp.int32)
+        bin_of = self.scratch_array("bin_of", n, wp.int32)
+        rank = self.scratch_array("bin_rank", n, wp.int32)
+        pg = self.scratch_array("sorted_pg", n, k.vec4)
+        pf = self.scratch_array("sorted_pf", n, real)
+        cleared = self._clear_grid()
+        counts.zero_()
+        wp.launch(k.bin_particles, dim=n, inputs=[x, lo, inv_dx, dims, reach, wp.vec3i(*nbins)],
+                  outputs=[bin_of, rank, counts], device=self.device)
+        wp.utils.array_scan(counts, starts, inclusive=False)
+        wp.launch(k.place_particles, dim=n, inputs=[x, volume, values, bin_of, rank, starts, lo, inv_dx, dims, reach],
+                  outputs=[pg, pf], device=self.device)
+        # the value range of each macro cell, widened by r cells: a particle in macro cell m reaches the nodes
+        # [m'B, m'B + B] that cell m' reads iff |m' - m| <= r (the relative margin covers the rounding of the
+        # scatter's own float reach: when 2h/(B dx) is an integer a node a hair beyond it could get a tiny weight
+        # in a cell the ray caster would skip). r <= 1: straight from the sorted particles; wider: then dilated.
         r = int(math.ceil(SUPPORT_FACTOR * h / (BRICK * self.dx) * (1.0 + 1.0e-5)))
-        self._dilate(r)
-        wp.launch(k.scatter, dim=n, inputs=[grid.id, x, volume, values, lo, real(self.dx), dims, real(h)],
+        wp.launch(k.macro_ranges, dim=self.macro_min.size,
+                  inputs=[starts, counts, pf, wp.vec3i(*nbins), mdims, r if r <= 1 else 0],
+                  outputs=[self.macro_min, self.macro_max], device=self.device)
+        if r > 1:
+            self._dilate(r)
+        # the scatter adds into the cleared grid
+        if cleared is not None:
+            wp.get_stream(self.device).wait_event(cleared)
+        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h)],
                   outputs=[self.sums], device=self.device)
         self._version += 1
 
+    def _clear_grid(self):
+        """Zero the grid. On a GPU on a side stream, after everything queued so far (a render may still read the
+        grid), so that the memset overlaps the sort; returns the event the scatter waits for (None on the CPU)."""
+        if not self.device.is_cuda:
+            self.sums.zero_()
+            return None
+        if self._side is None:
+            self._side = wp.Stream(self.device)
+        self._side.wait_stream(wp.get_stream(self.device))
+        with wp.ScopedStream(self._side):
+            self.sums.zero_()
+        return self._side.record_event()
+
     def _dilate(self, r):
+        """Widen the macro cells' [min, max] by r cells (result in self.macro_min/max; the two buffer pairs
+        swap roles instead of copying)."""
         g = _grid_kernels()
         _, mdims = self._args()
         src = (self.macro_min, self.macro_max)
         dst = (self._tmp_min, self._tmp_max)
-        for axis in range(3):
-            if self.mdims[axis] == 1:
-                continue
-            wp.launch(g.dilate, dim=self.macro_min.shape, inputs=[src[0], src[1], axis, r, mdims],
+        if r <= 2:  # (2r + 1)^3 <= 125 cached reads a cell in one launch beat three passes over the arrays
+            wp.launch(g.dilate_box, dim=self.macro_min.size, inputs=[src[0], src[1], r, mdims],
                       outputs=[dst[0], dst[1]], device=self.device)
             src, dst = dst, src
-        if src[0] is not self.macro_min:
-            wp.copy(self.macro_min, src[0])
-            wp.copy(self.macro_max, src[1])
+        else:
+            for axis in range(3):
+                if self.mdims[axis] == 1:
+                    continue
+                wp.launch(g.dilate, dim=self.macro_min.shape, inputs=[src[0], src[1], axis, r, mdims],
+                          outputs=[dst[0], dst[1]], device=self.device)
+                src, dst = dst, src
+        self.macro_min, self.macro_max = src
+        self._tmp_min, self._tmp_max = dst
 
     def load_volume(self, values, coverage=None):
         """Fill the grid from host arrays of shape (nz, ny, nx): node values (field units) and coverage

@@ -41,40 +41,53 @@ def distance_volume(res, center=(0.0, 0.0, 0.0), device="cpu"):
 
 
 # ---------------------------------------------------------------------------------------------------- splat
-def test_splat_is_the_shepard_sph_interpolation(device):
+@pytest.mark.parametrize("dim,h_over_dx,res,real", [(3, 1.3, 20, "f32"), (3, 3.0, 44, "f64"), (2, 1.3, 60, "f32")],
+                         ids=["3d", "3d-long-h-f64", "2d"])
+def test_splat_is_the_shepard_sph_interpolation(device, dim, h_over_dx, res, real):
     """Every node holds sum V f W / sum V W and sum V W of the particles, as the tested gather interpolation
-    (sph_warp.neighbours.interpolate, fp64) gives them at the node positions; constants are reproduced."""
+    (sph_warp.neighbours.interpolate, fp64) gives them at the node positions; constants are reproduced.
+    With h = 3 dx_p on a grid of 2 nodes per dx_p the support (12 nodes) reaches 3 macro cells (the value
+    ranges are dilated); the 2D grid is one layer of nodes."""
     dx = 1.0e-3
-    h = 1.3 * dx
+    h = h_over_dx * dx
     p = lattice_sphere(4.0e-3, dx, center=(0.2e-3, -0.1e-3, 0.3e-3))
-    f = 1.0e8 * (1.0 + 2.0 * p[:, 0] / R - p[:, 2] / R)  # a linear field [Pa]
-    vol = np.full(len(p), dx**3)
-    r = VolumeRenderer.around(p, h=h, resolution=20, device=device)
+    if dim == 2:
+        p = np.unique(p * [1.0, 1.0, 0.0], axis=0)
+    f = 1.0e8 * (1.0 + 2.0 * p[:, 0] / R - p[:, 2 if dim == 3 else 1] / R)  # a linear field [Pa]
+    vol = np.full(len(p), dx**dim)
+    r = VolumeRenderer.around(p, h=h, resolution=res, device=device, dim=dim)
     assert r.dx < h  # several nodes per smoothing length
-    xa = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
-    va = wp.array(vol.astype(np.float32), dtype=wp.float32, device=device)
-    r.splat(xa, wp.array(f.astype(np.float32), dtype=wp.float32, device=device), va, h)
-    ref, wsum = interpolate(p, vol, f, r.node_positions().reshape(-1, 3), h, device=device)
+    assert (r.dims[2] == 1) == (dim == 2)
+    npr, vec, sca = (np.float64, wp.vec3d, wp.float64) if real == "f64" else (np.float32, wp.vec3, wp.float32)
+    xa = wp.array(p.astype(npr), dtype=vec, device=device)
+    va = wp.array(vol.astype(npr), dtype=sca, device=device)
+    r.splat(xa, wp.array(f.astype(npr), dtype=sca, device=device), va, h)
+    ref, wsum = interpolate(p, vol, f, r.node_positions().reshape(-1, 3), h, dim=dim, device=device)
     cov = r.coverage().reshape(-1)
     val = r.values().reshape(-1)
-    # fp32 sums of ~100 terms adding up to ~1: |error| <= 100 * 2^-24 ~ 6e-6 in any summation order
-    np.testing.assert_allclose(cov, wsum, rtol=0, atol=1e-5)
+    # fp32 sums of n terms with partial sums <= max S1 (~1): |error| <= n 2^-24 max S1 in any summation order;
+    # n <= the lattice points within 2h of a node (a ball of radius 2h + half the lattice cell's diagonal)
+    terms = (4.0 / 3.0 if dim == 3 else 1.0) * np.pi * (2.0 * h_over_dx + np.sqrt(dim) / 2.0) ** dim
+    eps = terms * 2.0**-24
+    np.testing.assert_allclose(cov, wsum, rtol=0, atol=eps * wsum.max())
     reached = wsum > 1e-3
     assert reached.sum() > 1000 and (~reached).sum() > 1000
     span = f.max() - f.min()
     assert np.abs(val[reached] - ref[reached]).max() < 1e-5 * span
     assert np.all(val[wsum == 0.0] == 0.0) and np.all(cov[wsum == 0.0] == 0.0)
-    lo, hi = r.value_range()  # macro-cell bounds hold every node value
-    assert lo <= val[reached].min() and hi >= val[reached].max()
+    lo, hi = r.value_range()  # macro-cell bounds hold every node value (S0 / S1 to its rounding, as below)
+    slack = 2.0 * eps * max(abs(lo), abs(hi))
+    assert lo - slack <= val[reached].min() and hi + slack >= val[reached].max()
     # Shepard normalisation reproduces a constant wherever a particle reaches
-    r.splat(xa, wp.full(len(p), 3.5e7, dtype=wp.float32, device=device), va, h)
+    r.splat(xa, wp.full(len(p), 3.5e7, dtype=sca, device=device), va, h)
     v = r.values().reshape(-1)
-    assert np.abs(v[cov > 1e-6] / 3.5e7 - 1.0).max() < 1e-5  # the same fp32 bound, relative
+    assert np.abs(v[cov > 1e-6] / 3.5e7 - 1.0).max() < 2.0 * eps  # the same fp32 bound on S0 and S1, relative
 
 
 def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
     """Splatting body A (with a non-finite value and a particle outside the box), then body B, leaves the grid
-    of a fresh renderer that splatted B only; so does a splat after a loaded volume."""
+    of a fresh renderer that splatted B only; so does a splat after a loaded volume. The non-finite value
+    reaches exactly the nodes within its particle's support."""
     dx = 1.0e-3
     h = 1.3 * dx
     a = lattice_sphere(3.0e-3, dx, center=(-2.0e-3, 0.0, 0.0))
@@ -93,10 +106,11 @@ def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
     fa = np.append(fa, [np.nan, 2.0])
     fb = 3.0 - b[:, 0] / R
     used = VolumeRenderer(lo, hi, resolution=41, device=device)
-    used.splat(*arrays(a, fa), h)
-    assert np.isnan(used.sums.numpy()).any()
-    used.splat(*arrays(b, fb), h)
     fresh = VolumeRenderer(lo, hi, resolution=41, device=device)
+    used.splat(*arrays(a, fa), h)
+    near = np.linalg.norm(used.node_positions() - [12.0e-3, 0.0, 0.0], axis=-1) < 2.0 * h * (1.0 - 1e-5)
+    np.testing.assert_array_equal(np.isnan(used.sums.numpy()).any(axis=-1), near)
+    used.splat(*arrays(b, fb), h)
     fresh.splat(*arrays(b, fb), h)
     got, want = used.sums.numpy(), fresh.sums.numpy()
     assert np.count_nonzero(want[..., 1]) > 1000 and np.count_nonzero(want[..., 1] == 0.0) > 1000

@@ -3,7 +3,7 @@
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
 # Still to measure (open issue 4, and reruns), in the order a short lease should take them:
-#   render                 (issue 4: the splat with the memset and the vector atomic as a whole; ~65 s)
+#   render                 (issue 4: the tiled shared-memory splat; RENDER_ARGS="--splat-blocks 64 128 256"; ~90 s)
 #   head                   (the 2 mm simple and precise runs again with single_region = ["brain"]; ~100 s)
 #   tests                  (PYTEST_ARGS="tests/test_render.py tests/test_imaging.py tests/test_head.py")
 set -u
@@ -33,7 +33,8 @@ for part in "$@"; do
 from sph_warp.studies.tradeoff import correction_cost
 correction_cost('cuda:0', n1=100, steps=20, rounds=3)" > "$out/corrections.txt" 2>&1 ;;
     render)
-      T ${T_RENDER:-70} python3 -m sph_warp.render_bench --baseline "$bench/naive_raycast.py" > "$out/render_bench.txt" 2>&1 ;;
+      T ${T_RENDER:-100} python3 -m sph_warp.render_bench --baseline "$bench/naive_raycast.py" ${RENDER_ARGS:-} \
+        > "$out/render_bench.txt" 2>&1 ;;
     head_scale)
       T ${T_SCALE:-90} python3 -m sph_warp.studies.head --out /tmp/head_scale --scale ${HEAD_DX:-0.7e-3} --steps ${HEAD_STEPS:-100} --device cuda:0 \
         > "$out/head_scale.txt" 2>&1 ;;
