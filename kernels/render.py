@@ -712,7 +712,7 @@ def make_grid_kernels(module):
             idx[3 * t + 1] = c
             idx[3 * t + 2] = b
 
-    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, dilate_box=dilate_box, 
+    return SimpleNamespace(macro_from_nodes=macro_from_nodes, dilate=dilate, dilate_box=dilate_box,
                            visibility=visibility, slice_image=slice_image, node_values=node_values, iso_field=iso_field,
                            iso_vertices=iso_vertices, orient_triangles=orient_triangles, module=module)
 
