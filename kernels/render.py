@@ -36,12 +36,13 @@ splitting memset and scatter into 2-16 slabs of z layers, each scatter waiting f
 slower (1.18-1.41 ms against 1.16); so was clearing only the macro cells in use (its index arithmetic costs more
 than the writes it saves when the bodies fill ~40 % of the box).
 
-A gather (a thread per node querying the neighbours) needs no atomics but evaluates every candidate particle
-at every node: with the baseline's stencil (h = dx, 34 nodes per particle, 10^6 particles on 512^3) a
-tile-by-tile gather measured 5 ms on an H200 against the scatter's 1.4, the useful pairs being a few per cent
-of those evaluated; a scatter into shared-memory tiles, each written out once, was no faster (5.7 ms; float
-atomics on shared memory are, as far as we know, compare-and-swap loops on this GPU). On a GPU the float atomics add in any order (sums equal to rounding); on the CPU,
-where Warp runs a launch serially, the sums are bitwise reproducible.
+A gather (a thread per node querying the neighbours) needs no atomics but evaluates every candidate particle at
+every node: with the baseline's stencil (h = dx, 34 nodes per particle, 10^6 particles on 512^3) a tile-by-tile
+gather measured 5 ms on an H200 against this scatter's 1.4 (before the memset moved to a side stream; 1.15 after),
+the useful pairs being a few per cent of those evaluated; a scatter into shared-memory tiles, each written out
+once, was no faster (5.7 ms; float atomics on shared memory are, as far as we know, compare-and-swap loops on this
+GPU). On a GPU the float atomics add in any order (sums equal to rounding); on the CPU, where Warp runs a launch
+serially, the sums are bitwise reproducible.
 
 The voxel size relative to h decides the cost. An SPH field carries no detail finer than h, so dx ~ h/2
 (4.2 * 4^3 = 270 nodes per particle) samples it fully; a finer grid costs (h/dx)^3 more for a smoother
@@ -51,16 +52,15 @@ the simulation's h on the same grid.
 
 Empty-space skipping
 --------------------
-Macro cells of BRICK^3 cells (BRICK = 4). `macro_ranges` records per macro cell the min/max of the values of
-the particles that lie within r = ceil(2h / (BRICK dx)) macro cells of it (for r > 1 those in it, then `dilate`
-widens by r; a particle in macro cell m reaches a node of the range [m'B, m'B + B] that cell m' reads only if
-|m' - m| <= r), so that
-each macro cell holds a conservative [min, max] of every value that trilinear sampling inside it can return,
-and max < min marks a cell no particle reaches. `visibility` turns this into a flag per macro cell for one
-transfer function (max opacity over the table entries in [min, max], from a precomputed range-max table),
-and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped cell would have contributed
-exactly zero opacity, skipping does not change the image. Early ray termination stops a ray once its
-opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
+Macro cells of BRICK^3 cells (BRICK = 4). `macro_ranges` records per macro cell the min/max of the values of the
+particles that lie within r = ceil(2h / (BRICK dx)) macro cells of it (for r > 1 those in it, then `dilate_box` (r
+= 2) or the separable `dilate` widens by r; a particle in macro cell m reaches a node of the range [m'B, m'B + B]
+that cell m' reads only if |m' - m| <= r), so that each macro cell holds a conservative [min, max] of every value
+that trilinear sampling inside it can return, and max < min marks a cell no particle reaches. `visibility` turns
+this into a flag per macro cell for one transfer function (max opacity over the table entries in [min, max], from a
+precomputed range-max table), and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped cell
+would have contributed exactly zero opacity, skipping does not change the image. Early ray termination stops a ray
+once its opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
 
 This file imports nothing but Warp and the standard library.
 """
@@ -240,18 +240,21 @@ def add_pair(sums: wp.array3d(dtype=wp.vec2f), k: int, j: int, i: int, v: wp.vec
 
 
 # Two neighbouring nodes (i, i + 1) in one 16-byte red.global.add.v4.f32 (sm_90+); node i must be 16-byte
-# aligned (an even flat index: the allocation is 256-byte aligned). A zero weight adds zeros, except that a NaN
-# value times a zero weight would spread a non-finite value past its support: those lanes add 0 instead.
+# aligned (an even flat index: `sums` is a wp.zeros allocation, 256-byte aligned). A node whose weight is not > 0
+# (outside the support, or a NaN/negative volume) gets zeros, as the single-node path skips it: a NaN value
+# times a zero weight must not spread past its particle's support.
 _ADD_TWO_PAIRS = """
 wp::vec2f* p = wp::address(sums, k, j, i);
-float a0 = v.c[1] > 0.0f ? v.c[0] : 0.0f;
-float a2 = v.c[3] > 0.0f ? v.c[2] : 0.0f;
+bool use0 = v.c[1] > 0.0f;
+bool use1 = v.c[3] > 0.0f;
+float a0 = use0 ? v.c[0] : 0.0f, b0 = use0 ? v.c[1] : 0.0f;
+float a1 = use1 ? v.c[2] : 0.0f, b1 = use1 ? v.c[3] : 0.0f;
 #if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
 asm volatile("{ .reg .u64 g; cvta.to.global.u64 g, %0; red.global.add.v4.f32 [g], {%1, %2, %3, %4}; }"
-             :: "l"(p), "f"(a0), "f"(v.c[1]), "f"(a2), "f"(v.c[3]) : "memory");
+             :: "l"(p), "f"(a0), "f"(b0), "f"(a1), "f"(b1) : "memory");
 #else
-if (v.c[1] > 0.0f) wp::atomic_add(p, wp::vec2f(a0, v.c[1]));
-if (v.c[3] > 0.0f) wp::atomic_add(p + 1, wp::vec2f(a2, v.c[3]));
+if (use0) wp::atomic_add(p, wp::vec2f(a0, b0));
+if (use1) wp::atomic_add(p + 1, wp::vec2f(a1, b1));
 #endif
 """
 
@@ -463,7 +466,8 @@ def make_splat_kernels(kind, dim, real, module):
                         rx = wp.sqrt(rx2) * inv_dx
                         i0 = wp.max(int(wp.ceil(gv[0] - rx)), 0)
                         i1 = wp.min(int(wp.floor(gv[0] + rx)), dims[0] - 1)
-                        row = (k * dims[1] + j) * dims[0]  # flat index of node (0, j, k)
+                        # parity of node (0, j, k)'s flat index (k ny + j) nx, without forming it (no int32 overflow)
+                        row = ((k % 2) * (dims[1] % 2) + j % 2) * (dims[0] % 2)
                         i = i0
                         while i <= i1:
                             ddx = (real(i) - gv[0]) * dx

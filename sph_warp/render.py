@@ -578,19 +578,32 @@ class VolumeRenderer:
             values = cast
         if values.dtype != real or volume.dtype != real:
             raise TypeError(f"values and volume must be {real.__name__} arrays like x")
+        n_bins = math.prod(-(-d // BRICK) for d in self.dims)  # the particles' sort cells (BRICK^3 nodes)
+        counts = self.scratch_array("bin_counts", n_bins, wp.int32)
+        starts = self.scratch_array("bin_starts", n_bins, wp.int32)
+        cleared = self._clear_grid()
+        try:
+            pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, counts, starts)
+        finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
+            if cleared is not None:
+                wp.get_stream(self.device).wait_event(cleared)
+        dims, _ = self._args()
+        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h)],
+                  outputs=[self.sums], device=self.device)
+        self._version += 1
+
+    def _sort_and_range(self, k, x, values, volume, h, n, real, counts, starts):
+        """Count-sort the particles by sort cell and fill the macro cells' value ranges (see splat); returns the
+        sorted (grid coordinates, V) and values."""
         dims, mdims = self._args()
-        nbins = tuple(-(-d // BRICK) for d in self.dims)  # the particles' sort cells (BRICK^3 nodes)
-        n_bins = nbins[0] * nbins[1] * nbins[2]
+        nbins = tuple(-(-d // BRICK) for d in self.dims)
         lo = k.vec3(*map(float, self.lo))
         inv_dx = real(1.0 / self.dx)
         reach = real(SUPPORT_FACTOR * h / self.dx)  # support radius [nodes]
-        counts = self.scratch_array("bin_counts", n_bins, wp.int32)
-        starts = self.scratch_array("bin_starts", n_bins, wp.int32)
         bin_of = self.scratch_array("bin_of", n, wp.int32)
         rank = self.scratch_array("bin_rank", n, wp.int32)
         pg = self.scratch_array("sorted_pg", n, k.vec4)
         pf = self.scratch_array("sorted_pf", n, real)
-        cleared = self._clear_grid()
         counts.zero_()
         wp.launch(k.bin_particles, dim=n, inputs=[x, lo, inv_dx, dims, reach, wp.vec3i(*nbins)],
                   outputs=[bin_of, rank, counts], device=self.device)
@@ -607,12 +620,7 @@ class VolumeRenderer:
                   outputs=[self.macro_min, self.macro_max], device=self.device)
         if r > 1:
             self._dilate(r)
-        # the scatter adds into the cleared grid
-        if cleared is not None:
-            wp.get_stream(self.device).wait_event(cleared)
-        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h)],
-                  outputs=[self.sums], device=self.device)
-        self._version += 1
+        return pg, pf
 
     def _clear_grid(self):
         """Zero the grid. On a GPU on a side stream, after everything queued so far (a render may still read the
@@ -622,8 +630,7 @@ class VolumeRenderer:
             return None
         if self._side is None:
             self._side = wp.Stream(self.device)
-        self._side.wait_stream(wp.get_stream(self.device))
-        with wp.ScopedStream(self._side):
+        with wp.ScopedStream(self._side, sync_enter=True):  # the side stream waits for the main one first
             self.sums.zero_()
         return self._side.record_event()
 

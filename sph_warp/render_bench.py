@@ -9,8 +9,8 @@ gives its per-sample alpha 0.01 s at half-voxel steps; early termination at 0.98
 Two smoothing lengths per grid: h = dx (the baseline's stencil: support radius 2 voxels, the same particle-node
 pairs as its splat) and h = 1.3 (V/N)^(1/3) (what a simulation of these particles would use: the splat is an
 exact SPH interpolation, so its cost grows as (h/dx)^3). Splat times include everything a splat does: the
-count sort of the particles, the macro cells' value ranges, clearing the cells in use and the scatter;
-ray-cast times are shading off / on (the cell gradient, the default) / on with central
+count sort of the particles, the macro cells' value ranges, the memset of the grid (beside the sort on a GPU)
+and the scatter; ray-cast times are shading off / on (the cell gradient, the default) / on with central
 differences.
 
 A live view (`--live-particles`, default 10^7): the ball splatted once with the simulation's h on a 512^3 grid,

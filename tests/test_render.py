@@ -14,6 +14,7 @@ import warp as wp
 from sph_warp import parse_case
 from sph_warp.errors import InputError
 from sph_warp.neighbours import interpolate
+from sph_warp.kernels.render import BIG, BRICK
 from sph_warp.render import Camera, TransferFunction, VolumeRenderer, colorbar_width, png_bytes, save_mesh
 
 R = 0.01  # sphere radius [m]
@@ -66,14 +67,15 @@ def test_splat_is_the_shepard_sph_interpolation(device, dim, h_over_dx, res, rea
     cov = r.coverage().reshape(-1)
     val = r.values().reshape(-1)
     # fp32 sums of n terms with partial sums <= max S1 (~1): |error| <= n 2^-24 max S1 in any summation order;
-    # n <= the lattice points within 2h of a node (a ball of radius 2h + half the lattice cell's diagonal)
+    # n <= the lattice points within 2h of a node (a ball of radius 2h + half the lattice cell's diagonal); plus
+    # each term's own fp32 rounding (W evaluated in fp32 to a few ulps, the product, the cast): 5 more ulps
     terms = (4.0 / 3.0 if dim == 3 else 1.0) * np.pi * (2.0 * h_over_dx + np.sqrt(dim) / 2.0) ** dim
-    eps = terms * 2.0**-24
+    eps = (terms + 5.0) * 2.0**-24
     np.testing.assert_allclose(cov, wsum, rtol=0, atol=eps * wsum.max())
     reached = wsum > 1e-3
     assert reached.sum() > 1000 and (~reached).sum() > 1000
-    span = f.max() - f.min()
-    assert np.abs(val[reached] - ref[reached]).max() < 1e-5 * span
+    # S0 = sum w f errs by <= eps S1 max|f| and S1 by <= eps S1: S0/S1 by <= 2 eps max|f|
+    assert np.abs(val[reached] - ref[reached]).max() < 2.0 * eps * np.abs(f).max()
     assert np.all(val[wsum == 0.0] == 0.0) and np.all(cov[wsum == 0.0] == 0.0)
     lo, hi = r.value_range()  # macro-cell bounds hold every node value (S0 / S1 to its rounding, as below)
     slack = 2.0 * eps * max(abs(lo), abs(hi))
@@ -273,6 +275,55 @@ def test_shading_normal_is_the_exact_gradient_of_a_linear_field(device, mode):
     err = np.abs(lit[..., :3] - factor[..., None] * flat[..., :3])
     assert err.max() <= 1.0 + slack + 1e-9, err.max()
     print(f"{mode}: max |shaded - factor * flat| = {err.max():.3f} of 255 over {shows.sum()} pixels")
+
+
+@pytest.mark.parametrize("reach", [3.5, 7.9, 11.5], ids=["r1", "r2", "r3"])
+def test_macro_cells_bound_every_value_their_samples_can_read(device, reach):
+    """Empty-space skipping is exact only if each macro cell's [min, max] holds the value of every particle that
+    writes a node the cell's samples read ([mB, mB + B] per axis), and a cell marked empty (max < min) reads only
+    zero nodes. Checked particle by particle for support radii of 3.5, 7.9 and 11.5 nodes (dilation by 1, 2 and 3
+    cells: the fused range, the box filter and the separable one), on a grid of 41 x 31 x 23 nodes (along x one
+    more sort cell than macro cells, along y and z not), with particles outside the box within reach and beyond,
+    particles on sort-cell faces and a non-finite value (which must span (-BIG, BIG))."""
+    rng = np.random.default_rng(7)
+    hi = np.array([1.0, 0.75, 0.55])
+    r = VolumeRenderer(np.zeros(3), hi, resolution=41, device=device)
+    assert r.dims == (41, 31, 23)
+    h = reach * r.dx / 2.0
+    pts = np.vstack([rng.uniform(-0.3, 0.5, size=(300, 3)) * hi,  # inside, outside within reach and beyond
+                     rng.uniform(1.6, 2.0, size=(20, 3)) * hi,  # far outside: touch nothing
+                     np.stack(np.meshgrid(*[np.arange(-2, 12, 4) * r.dx] * 3, indexing="ij"), -1).reshape(-1, 3)])
+    vals = rng.uniform(-1.0, 1.0, size=len(pts))
+    vals[5] = np.nan
+    r.splat(wp.array(pts.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(vals.astype(np.float32), dtype=wp.float32, device=device),
+            wp.full(len(pts), 1.0e-9, dtype=wp.float32, device=device), h)
+    mn, mx = r.macro_min.numpy(), r.macro_max.numpy()
+    dims, md, B = np.array(r.dims), np.array(r.mdims), BRICK
+    g = (pts.astype(np.float32) - r.lo) / r.dx
+    rho = reach * (1.0 + 1.0e-6)
+    checked = 0
+    for gp, v in zip(g, vals.astype(np.float32)):
+        n0 = np.maximum(np.ceil(gp - rho), 0).astype(int)
+        n1 = np.minimum(np.floor(gp + rho), dims - 1).astype(int)
+        if np.any(n1 < n0):
+            continue  # reaches no node
+        m0 = np.maximum(-(-n0 // B) - 1, 0)  # cells whose node range [mB, mB + B] meets [n0, n1]
+        m1 = np.minimum(n1 // B, md - 1)
+        lo_v = mn[m0[2]:m1[2] + 1, m0[1]:m1[1] + 1, m0[0]:m1[0] + 1]
+        hi_v = mx[m0[2]:m1[2] + 1, m0[1]:m1[1] + 1, m0[0]:m1[0] + 1]
+        if np.isfinite(v):
+            assert lo_v.max() <= v <= hi_v.min()
+        else:
+            assert lo_v.max() <= -BIG and hi_v.min() >= BIG
+        checked += 1
+    assert checked > 150  # not vacuous
+    s = r.sums.numpy()
+    written = (s != 0.0).any(axis=-1) | np.isnan(s).any(axis=-1)
+    empty = np.argwhere(mx < mn)
+    assert len(empty) > 0
+    for c, b, a in empty:
+        assert not written[c * B:c * B + B + 1, b * B:b * B + B + 1, a * B:a * B + B + 1].any()
 
 
 def test_empty_space_skipping_is_exact(device):

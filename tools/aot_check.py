@@ -1,5 +1,6 @@
-"""Compile the renderer's Warp modules for a CUDA arch without a GPU (NVRTC only): catches CUDA-only compile
-errors (and differences between Warp versions) before a device lease.
+"""Compile the renderer's splat and grid modules for a CUDA arch without a GPU (NVRTC only): catches CUDA-only
+compile errors (and differences between Warp versions) before a device lease. (The ray-cast modules are not
+included.)
 
     PYTHONPATH=/path/to/other/warp:. python3 tools/aot_check.py [arch]
 """

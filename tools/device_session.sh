@@ -3,8 +3,7 @@
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
 # Still to measure (open issue 4, and reruns), in the order a short lease should take them:
-#   render                 (issue 4: the tiled shared-memory splat; RENDER_ARGS="--splat-blocks 64 128 256"; ~90 s)
-#   head                   (the 2 mm simple and precise runs again with single_region = ["brain"]; ~100 s)
+#   render                 (issue 4: renderer against the naive baseline; RENDER_ARGS passes more options; ~60 s)
 #   tests                  (PYTEST_ARGS="tests/test_render.py tests/test_imaging.py tests/test_head.py")
 set -u
 out=${OUT:-/tmp/out}
