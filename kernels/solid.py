@@ -91,8 +91,8 @@ def make_solid_kernels(cfg):
 
     `cfg` attributes: module (name), dim (2|3), real (wp.float32|wp.float64), kernel (name), density
     ('continuity'|'summation'), eos_kinds (tuple of EOS codes), plasticity, viscosity, gravity, walls,
-    friction, constraints, artificial_stress, density_diffusion (bools), gradient_correction ('none' | 'shepard' |
-    'kernel_gradient' | 'mls').
+    friction, constraints, artificial_stress, density_diffusion (bools), sph_form ('mass' | 'volume'),
+    gradient_correction ('none' | 'shepard' | 'kernel_gradient' | 'mls').
     """
     module = forward_module(cfg.module)
     real = cfg.real
@@ -127,6 +127,7 @@ def make_solid_kernels(cfg):
     corr_kgc = correction == "kernel_gradient"
     corr_mls = correction == "mls"
     corrected = correction != "none"
+    volume_form = getattr(cfg, "sph_form", "mass") == "volume"
     energy_rates = viscosity or art_stress
     split_stress = bool(getattr(cfg, "split_stress", False))
     support = SUPPORT_FACTOR
@@ -321,7 +322,7 @@ def make_solid_kernels(cfg):
         G = mat33()
         rsum = m[i] * W(real(0.0), h)
         diff = real(0.0)
-        if wp.static(dens_diff or corrected):
+        if wp.static(dens_diff or corrected or volume_form):
             rpi = rho_prev[i]
         if wp.static(dens_diff):
             mat_i = mat_id[i]
@@ -348,6 +349,10 @@ def make_solid_kernels(cfg):
                             if wp.static(corr_kgc):
                                 N += Vj * wp.outer(-d, gw)  # sum_j V_j (x_j - x_i) (x) grad_i W_ij
                         shep += Vj * W(r, h)
+                    elif wp.static(volume_form):
+                        # volume-weighted velocity gradient: sum_j V_j (v_j - v_i) (x) grad_i W_ij (V at the step's
+                        # start; rho itself is being updated in this pass)
+                        G += m[j] / rho_prev[j] * wp.outer(v[j] - vi, gw)
                     else:
                         G += m[j] * wp.outer(v[j] - vi, gw)
                     if wp.static(summation):
@@ -372,6 +377,8 @@ def make_solid_kernels(cfg):
                 L = G * Ninv
                 if wp.static(corr_kgc):
                     corr_m[i] = Ninv
+        elif wp.static(volume_form):
+            L = G
         elif wp.static(summation):
             L = G / rsum
         else:
@@ -493,8 +500,15 @@ def make_solid_kernels(cfg):
                     rj = rho[j]
                     mj = m[j]
                     Sj = (t.sym_to_mat(s[j]) - wp.identity(3, dtype=real) * p[j]) / (rj * rj)
-                    # seed 000 eq (23): a_i = sum_j m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2 - Pi_ij I) . grad_i W_ij
-                    acc += mj * ((Si + Sj) * gw)
+                    if wp.static(volume_form):
+                        # a_i = sum_j m_j (sigma_i + sigma_j)/(rho_i rho_j) . grad_i W_ij: the pair force
+                        # V_i V_j (sigma_i + sigma_j) grad W vanishes in sum for a uniform stress whatever the
+                        # densities (Si, Sj hold sigma/rho^2); paired with the volume-weighted velocity gradient it
+                        # conserves momentum and energy like eq (23) with eq (9)
+                        acc += mj * ((Si * (ri / rj) + Sj * (rj / ri)) * gw)
+                    else:
+                        # seed 000 eq (23): a_i = sum_j m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2 - Pi_ij I) . grad_i W_ij
+                        acc += mj * ((Si + Sj) * gw)
                     if wp.static(viscosity):
                         vij = vi - v[j]
                         vr = wp.dot(vij, d)

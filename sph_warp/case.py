@@ -68,6 +68,10 @@ SIMULATION = Table(
         "gradient_correction": (Choice(("none", "shepard", "kernel_gradient", "mls"),
                                        "correction of the kernel gradient: Shepard, Randles-Libersky kernel-gradient matrix, "
                                        "or first-order moving least squares (velocity gradient only)"), "none"),
+        "sph_form": (Choice(("mass", "volume"),
+                            "weights of the SPH sums: mass (seed 000 eqs 9 and 23: sum m_j .../rho_i, sigma/rho^2 pairs) or "
+                            "volume (sum V_j ..., (sigma_i + sigma_j)/(rho_i rho_j) pairs: no spurious force at a "
+                            "density jump under uniform stress)"), "mass"),
         "gravity": (Vec("gravitational acceleration", "m/s^2"), _derived("zero")),
         "domain": (
             Table({"min": (Vec("lower corner", "m"), REQUIRED), "max": (Vec("upper corner", "m"), REQUIRED)}, check=_domain_check,

@@ -34,6 +34,7 @@ class Pipeline:
     artificial_stress: bool = False  # [artificial_stress] present
     density_diffusion: bool = False  # [density_diffusion] present
     gradient_correction: str = "none"  # "none" | "shepard" | "kernel_gradient" | "mls"
+    sph_form: str = "mass"  # "mass" (seed 000 eqs 9, 23) | "volume" (volume-weighted sums)
     split_stress: bool = False  # constitutive update in its own pass after the strain-rate gather (performance)
 
     @property
@@ -68,13 +69,14 @@ class Pipeline:
             artificial_stress=case.artificial_stress is not None,
             density_diffusion=case.density_diffusion is not None,
             gradient_correction=sim["gradient_correction"],
+            sph_form=sim["sph_form"],
         )
 
     def stages(self):
         """The stages of one step, in order, with the terms each one compiles."""
         eos = "+".join(k for k, c in KM.EOS_CODES.items() if c in self.eos_kinds)
-        grad = "velocity gradient (eq 9)" if self.gradient_correction == "none" else \
-            f"velocity gradient, {self.gradient_correction} corrected"
+        grad = ("velocity gradient (eq 9)" if self.sph_form == "mass" else "velocity gradient, volume-weighted") \
+            if self.gradient_correction == "none" else f"velocity gradient, {self.gradient_correction} corrected"
         terms_a = [grad, f"density: {self.density}", "Jaumann/Hooke", f"EOS: {eos}"]
         if self.density_diffusion:
             terms_a.append("delta-SPH density diffusion")
@@ -82,8 +84,10 @@ class Pipeline:
             terms_a.append("J2 radial return")
         if self.artificial_stress:
             terms_a.append("artificial stress tensor")
-        terms_b = ["stress divergence (eq 23)" + (f", {self.gradient_correction} corrected"
-                                                  if self.gradient_correction in ("shepard", "kernel_gradient") else "")]
+        terms_b = [("stress divergence (eq 23)" if self.sph_form == "mass" else
+                    "stress divergence, volume form (sigma_i + sigma_j)/(rho_i rho_j)")
+                   + (f", {self.gradient_correction} corrected"
+                      if self.gradient_correction in ("shepard", "kernel_gradient") else "")]
         if self.viscosity:
             terms_b.append("artificial viscosity (eqs 19-22)")
         if self.artificial_stress:

@@ -83,7 +83,8 @@ class Solver:
             self.dedt_e = wp.zeros(n, dtype=real) if pipeline.artificial_stress else self.dedt_visc
             self.R_as = wp.zeros(n if pipeline.artificial_stress else 1, dtype=self.k.vec6)
             self.v_pred = wp.clone(state.v) if pipeline.artificial_stress else wp.zeros(1, dtype=self.k.vec3)
-            self.needs_rho_prev = pipeline.density_diffusion or pipeline.gradient_correction != "none"
+            self.needs_rho_prev = (pipeline.density_diffusion or pipeline.gradient_correction != "none"
+                                   or pipeline.sph_form == "volume")
             self.rho_prev = wp.zeros(n if self.needs_rho_prev else 1, dtype=real)
             mat33 = wp.types.matrix((3, 3), dtype=real)
             self.corr_m = wp.zeros(n if pipeline.gradient_correction == "kernel_gradient" else 1, dtype=mat33)

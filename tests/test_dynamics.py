@@ -14,18 +14,27 @@ eos = { type = "linear", bulk_modulus = 0.6e9 }   # c_L = sqrt((K + 4G/3)/rho) =
 """
 
 
-def collision_case(alpha, beta):
+HEAVY = """
+[materials.heavy]
+density = 2000.0
+shear_modulus = 0.3e9
+eos = { type = "linear", bulk_modulus = 0.6e9 }
+"""
+
+
+def collision_case(alpha, beta, form="mass", material_b="soft"):
     return f"""
 [simulation]
 dimension = 2
 end_time = 2.4e-5
 precision = "f64"
 cfl = 0.3
+sph_form = "{form}"
 
 [artificial_viscosity]
 alpha = {alpha}
 beta = {beta}
-{RUBBERY}
+{RUBBERY}{HEAVY}
 [[bodies]]
 name = "a"
 material = "soft"
@@ -35,17 +44,21 @@ velocity = [30.0, 5.0]
 
 [[bodies]]
 name = "b"
-material = "soft"
+material = "{material_b}"
 shape = {{ type = "circle", center = [3.4e-3, 0.6e-3], radius = 3.0e-3 }}
 spacing = 0.25e-3
 velocity = [-40.0, 0.0]
 """
 
 
-def test_collision_conserves_momentum_and_energy(device):
+@pytest.mark.parametrize("form,material_b", [("mass", "soft"), ("volume", "heavy")],
+                         ids=["mass-form", "volume-form-density-ratio-2"])
+def test_collision_conserves_momentum_and_energy(device, form, material_b):
     """Two elastic discs (plane strain) collide and bounce: total momentum is conserved to round-off and
-    total energy (kinetic + internal + viscous) to 1 % with low artificial viscosity."""
-    case = parse_case(collision_case(alpha=0.05, beta=0.0), "collision.toml")
+    total energy (kinetic + internal + viscous) to 1 % with low artificial viscosity; in the seed's mass form,
+    and in the volume form (simulation.sph_form) with the second disc twice as dense, where each pair force
+    is V_i V_j (sigma_i + sigma_j) grad W and the velocity gradient is volume-weighted to match."""
+    case = parse_case(collision_case(alpha=0.05, beta=0.0, form=form, material_b=material_b), "collision.toml")
     sim = Simulation(case, device=device)
     s = sim.solver
     s.initialize()
@@ -123,3 +136,67 @@ def test_uniaxial_strain_wave_speed(device):
     c_measured = (xpos[1] - xpos[0]) / (arrival[1] - arrival[0])
     c_exact = np.sqrt((0.6e9 + 4.0 / 3.0 * 0.3e9) / 1000.0)
     assert c_measured == pytest.approx(c_exact, rel=0.03)
+
+
+def interface_case(form):
+    return f"""
+[simulation]
+dimension = 2
+end_time = 1.0e-6
+precision = "f64"
+sph_form = "{form}"
+
+[artificial_viscosity]
+alpha = 0.0
+beta = 0.0
+
+[materials.light]
+density = 1000.0
+shear_modulus = 1.0e3
+eos = {{ type = "linear", bulk_modulus = 1.0e9 }}
+
+[materials.heavy]
+density = 2000.0
+shear_modulus = 1.0e3
+eos = {{ type = "linear", bulk_modulus = 1.0e9 }}
+
+[[bodies]]
+name = "light"
+material = "light"
+shape = {{ type = "rectangle", min = [-6.0e-3, -3.0e-3], max = [0.0, 3.0e-3] }}
+spacing = 0.25e-3
+
+[[bodies]]
+name = "heavy"
+material = "heavy"
+shape = {{ type = "rectangle", min = [0.0, -3.0e-3], max = [6.0e-3, 3.0e-3] }}
+spacing = 0.25e-3
+"""
+
+
+@pytest.mark.parametrize("form", ["mass", "volume"])
+def test_uniform_pressure_across_a_density_jump(device, form):
+    """Two fluids of density 1000 and 2000 kg/m^3 side by side on one lattice, both compressed to the same
+    pressure p0 = 1 MPa (rho = rho0 (1 + p0/K)): a state in equilibrium away from the free surface. The volume
+    form gives the interface particles zero acceleration to round-off (V_j is the same on both sides and the
+    lattice's sum of V_j grad W vanishes); the seed's mass form, sum m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2),
+    pushes them with a spurious force of the order of p0 / (rho dx), which is what `sph_form = "volume"` is for."""
+    case = parse_case(interface_case(form), "interface.toml")
+    sim = Simulation(case, device=device)
+    st = sim.state
+    p0, K = 1.0e6, 1.0e9
+    rho0 = np.where(sim.model.material_id.numpy() == list(case.materials).index("heavy"), 2000.0, 1000.0)
+    st.rho.assign(rho0 * (1.0 + p0 / K))
+    st.drho.assign(rho0 * p0 / K)
+    sim.solver.initialize()
+    x, a, p = st.x.numpy(), st.a.numpy(), st.p.numpy()
+    np.testing.assert_allclose(p, p0, rtol=1e-9)
+    h = sim.model.h
+    interior = (np.abs(x[:, 0]) < 1.0e-3) & (np.abs(x[:, 1]) < 3.0e-3 - 2.0 * h - 0.2e-3)
+    assert interior.sum() > 100  # 8 columns by about 16 rows
+    scale = p0 / (1000.0 * 0.25e-3)
+    worst = np.abs(a[interior]).max() / scale
+    if form == "volume":
+        assert worst < 1e-9
+    else:
+        assert worst > 0.1  # 0.22 measured

@@ -5,7 +5,7 @@ A 3D ball (radius 11 mm, 1 mm voxels): a 3 mm shell of the head cases' bone arou
 CPU (2026-12-12): after the rebound the core stays at about +240 kPa and the shell at -210 kPa from 0.4 to 1.2 ms,
 while a free elastic shell around a fluid core should relax to zero.
 
-    PYTHONPATH=. python3 tools/residual_ball.py [--device cpu] [--out DIR] [--end-time 1.2e-3]
+    PYTHONPATH=. python3 tools/residual_ball.py [--device cpu] [--out DIR] [--end-time 1.2e-3] [--form volume]
 """
 
 import argparse
@@ -21,6 +21,7 @@ def main():
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", default=None)
     p.add_argument("--end-time", type=float, default=1.2e-3)
+    p.add_argument("--form", default="mass", choices=("mass", "volume"), help="simulation.sph_form")
     a = p.parse_args()
     import warp as wp
 
@@ -45,6 +46,7 @@ end_time = {a.end_time}
 output_interval = 1.0e-4
 cfl = 0.3
 precision = "f32"
+sph_form = "{a.form}"
 [artificial_viscosity]
 alpha = 0.5
 beta = 1.0
