@@ -528,8 +528,8 @@ def make_grid_kernels(module):
         dst_mn: wp.array3d(dtype=wp.float32),
         dst_mx: wp.array3d(dtype=wp.float32),
     ):
-        """Min/max over the (2r + 1)^3 macro cells around (one launch; for small r, where the separable filter
-        below costs more in memory traffic than it saves in reads). 1D launch."""
+        """Min/max over the (2r + 1)^3 macro cells around, in one 1D launch (for small r; the separable filter
+        below takes wider ones in three passes)."""
         m = wp.tid()
         a = m % mdims[0]
         b = (m / mdims[0]) % mdims[1]

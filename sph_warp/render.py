@@ -641,7 +641,7 @@ class VolumeRenderer:
         _, mdims = self._args()
         src = (self.macro_min, self.macro_max)
         dst = (self._tmp_min, self._tmp_max)
-        if r <= 2:  # (2r + 1)^3 <= 125 cached reads a cell in one launch beat three passes over the arrays
+        if r <= 2:  # one launch of (2r + 1)^3 <= 125 cached reads a cell; wider: three separable passes
             wp.launch(g.dilate_box, dim=self.macro_min.size, inputs=[src[0], src[1], r, mdims],
                       outputs=[dst[0], dst[1]], device=self.device)
             src, dst = dst, src
