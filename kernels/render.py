@@ -76,7 +76,6 @@ __all__ = ["BRICK", "DEN_EPS", "BIG", "make_splat_kernels", "make_grid_kernels",
 BRICK = 4
 """Cells per macro-cell edge (empty-space skipping)."""
 
-
 DEN_EPS = 1.0e-6
 """Coverage S1 below which a sample counts as empty (no particle within reach)."""
 

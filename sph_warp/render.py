@@ -578,12 +578,12 @@ class VolumeRenderer:
             values = cast
         if values.dtype != real or volume.dtype != real:
             raise TypeError(f"values and volume must be {real.__name__} arrays like x")
-        n_bins = math.prod(-(-d // BRICK) for d in self.dims)  # the particles' sort cells (BRICK^3 nodes)
-        counts = self.scratch_array("bin_counts", n_bins, wp.int32)
-        starts = self.scratch_array("bin_starts", n_bins, wp.int32)
+        nbins = tuple(-(-d // BRICK) for d in self.dims)  # the particles' sort cells (BRICK^3 nodes)
+        counts = self.scratch_array("bin_counts", math.prod(nbins), wp.int32)
+        starts = self.scratch_array("bin_starts", math.prod(nbins), wp.int32)
         cleared = self._clear_grid()
         try:
-            pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, counts, starts)
+            pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, nbins, counts, starts)
         finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
             if cleared is not None:
                 wp.get_stream(self.device).wait_event(cleared)
@@ -592,11 +592,10 @@ class VolumeRenderer:
                   outputs=[self.sums], device=self.device)
         self._version += 1
 
-    def _sort_and_range(self, k, x, values, volume, h, n, real, counts, starts):
+    def _sort_and_range(self, k, x, values, volume, h, n, real, nbins, counts, starts):
         """Count-sort the particles by sort cell and fill the macro cells' value ranges (see splat); returns the
         sorted (grid coordinates, V) and values."""
         dims, mdims = self._args()
-        nbins = tuple(-(-d // BRICK) for d in self.dims)
         lo = k.vec3(*map(float, self.lo))
         inv_dx = real(1.0 / self.dx)
         reach = real(SUPPORT_FACTOR * h / self.dx)  # support radius [nodes]
