@@ -18,6 +18,15 @@ trilinear weights and the kernel weights are all >= 0), so an interpolated value
 the particle values that reach the cell. That property makes the empty-space skipping below exact, and it
 removes the normalisation pass over the whole grid.
 
+Precision. The sums are float32 (8 bytes a node), or float16 (4 bytes: half the memset, half the bytes each
+atomic moves and the ray caster reads). A float16 grid encodes the values relative to their bounds
+[f0, f0 + scale] (the min/max of the finite particle values, `bounds` on the device): S0 = sum V W (f - f0) /
+scale lies in [0, S1], so neither overflows nor loses the field to its offset, and a reader's value is
+f0 + scale S0/S1 (`decoding`; a float32 grid holds the bounds (0, 1)). Each float16 atomic add rounds the sum
+to 11 bits: a value carries an error of up to 2 K 2^-11 of the range at a node that K particles reach (the
+worst case; rounding errors of random sign give a few 2^-11 in practice), and empty-space skipping, which
+uses the particles' exact values, is exact up to that rounding.
+
 The splat: a sorted scatter
 ---------------------------
 An exact SPH sum at every node costs N (4 pi / 3) (2h / dx)^3 particle-node pairs whichever side loops; the
@@ -84,8 +93,9 @@ BIG = 1.0e30
 
 
 # ---------------------------------------------------------------------------------------------------- sampling
-def _make_sampling(module):
-    """Trilinear sampling of the (S0, S1) grid and of scalar grids, in grid coordinates (node units)."""
+def _make_sampling(module, node=wp.vec2f):
+    """Trilinear sampling of the (S0, S1) grid (`node` vec2f or vec2h per node, read as float32) and of scalar
+    grids, in grid coordinates (node units)."""
 
     @wp.func(module=module)
     def axis_cell(g: float, n: int):
@@ -98,13 +108,18 @@ def _make_sampling(module):
         return i0, i1, fr
 
     @wp.func(module=module)
-    def corners(sums: wp.array3d(dtype=wp.vec2f), i0: int, i1: int, j0: int, j1: int, k0: int, k1: int):
-        """The 8 nodes of a cell, c_abc at (i_a, j_b, k_c)."""
-        return (sums[k0, j0, i0], sums[k0, j0, i1], sums[k0, j1, i0], sums[k0, j1, i1],
-                sums[k1, j0, i0], sums[k1, j0, i1], sums[k1, j1, i0], sums[k1, j1, i1])
+    def at(sums: wp.array3d(dtype=node), k: int, j: int, i: int):
+        """(S0, S1) of node (i, j, k) in float32."""
+        return wp.vec2f(sums[k, j, i])
 
     @wp.func(module=module)
-    def sample(sums: wp.array3d(dtype=wp.vec2f), g: wp.vec3, dims: wp.vec3i):
+    def corners(sums: wp.array3d(dtype=node), i0: int, i1: int, j0: int, j1: int, k0: int, k1: int):
+        """The 8 nodes of a cell, c_abc at (i_a, j_b, k_c)."""
+        return (at(sums, k0, j0, i0), at(sums, k0, j0, i1), at(sums, k0, j1, i0), at(sums, k0, j1, i1),
+                at(sums, k1, j0, i0), at(sums, k1, j0, i1), at(sums, k1, j1, i0), at(sums, k1, j1, i1))
+
+    @wp.func(module=module)
+    def sample(sums: wp.array3d(dtype=node), g: wp.vec3, dims: wp.vec3i):
         """(S0, S1) at grid coordinates g by trilinear interpolation."""
         i0, i1, fx = axis_cell(g[0], dims[0])
         j0, j1, fy = axis_cell(g[1], dims[1])
@@ -117,7 +132,7 @@ def _make_sampling(module):
         return wp.lerp(wp.lerp(c00, c10, fy), wp.lerp(c01, c11, fy), fz)
 
     @wp.func(module=module)
-    def sample_grad(sums: wp.array3d(dtype=wp.vec2f), g: wp.vec3, dims: wp.vec3i):
+    def sample_grad(sums: wp.array3d(dtype=node), g: wp.vec3, dims: wp.vec3i):
         """(S0, S1) at g and its gradient per node spacing by central differences: the trilinear interpolation
         of the nodes' central differences, which equals the central difference of the trilinear field with a
         step of one node. Reads 32 nodes (the 8 corners and their 24 outer neighbours)."""
@@ -139,29 +154,29 @@ def _make_sampling(module):
         # x: central differences at the corners i0 (nodes im, i1) and i1 (nodes i0, i2)
         ax0 = 1.0 / float(wp.max(i1 - im, 1))
         ax1 = 1.0 / float(wp.max(i2 - i0, 1))
-        gx00 = wp.lerp((c100 - sums[k0, j0, im]) * ax0, (sums[k0, j0, i2] - c000) * ax1, fx)
-        gx10 = wp.lerp((c110 - sums[k0, j1, im]) * ax0, (sums[k0, j1, i2] - c010) * ax1, fx)
-        gx01 = wp.lerp((c101 - sums[k1, j0, im]) * ax0, (sums[k1, j0, i2] - c001) * ax1, fx)
-        gx11 = wp.lerp((c111 - sums[k1, j1, im]) * ax0, (sums[k1, j1, i2] - c011) * ax1, fx)
+        gx00 = wp.lerp((c100 - at(sums, k0, j0, im)) * ax0, (at(sums, k0, j0, i2) - c000) * ax1, fx)
+        gx10 = wp.lerp((c110 - at(sums, k0, j1, im)) * ax0, (at(sums, k0, j1, i2) - c010) * ax1, fx)
+        gx01 = wp.lerp((c101 - at(sums, k1, j0, im)) * ax0, (at(sums, k1, j0, i2) - c001) * ax1, fx)
+        gx11 = wp.lerp((c111 - at(sums, k1, j1, im)) * ax0, (at(sums, k1, j1, i2) - c011) * ax1, fx)
         gx = wp.lerp(wp.lerp(gx00, gx10, fy), wp.lerp(gx01, gx11, fy), fz)
         ay0 = 1.0 / float(wp.max(j1 - jm, 1))
         ay1 = 1.0 / float(wp.max(j2 - j0, 1))
-        gy00 = wp.lerp((c010 - sums[k0, jm, i0]) * ay0, (sums[k0, j2, i0] - c000) * ay1, fy)
-        gy10 = wp.lerp((c110 - sums[k0, jm, i1]) * ay0, (sums[k0, j2, i1] - c100) * ay1, fy)
-        gy01 = wp.lerp((c011 - sums[k1, jm, i0]) * ay0, (sums[k1, j2, i0] - c001) * ay1, fy)
-        gy11 = wp.lerp((c111 - sums[k1, jm, i1]) * ay0, (sums[k1, j2, i1] - c101) * ay1, fy)
+        gy00 = wp.lerp((c010 - at(sums, k0, jm, i0)) * ay0, (at(sums, k0, j2, i0) - c000) * ay1, fy)
+        gy10 = wp.lerp((c110 - at(sums, k0, jm, i1)) * ay0, (at(sums, k0, j2, i1) - c100) * ay1, fy)
+        gy01 = wp.lerp((c011 - at(sums, k1, jm, i0)) * ay0, (at(sums, k1, j2, i0) - c001) * ay1, fy)
+        gy11 = wp.lerp((c111 - at(sums, k1, jm, i1)) * ay0, (at(sums, k1, j2, i1) - c101) * ay1, fy)
         gy = wp.lerp(wp.lerp(gy00, gy10, fx), wp.lerp(gy01, gy11, fx), fz)
         az0 = 1.0 / float(wp.max(k1 - km, 1))
         az1 = 1.0 / float(wp.max(k2 - k0, 1))
-        gz00 = wp.lerp((c001 - sums[km, j0, i0]) * az0, (sums[k2, j0, i0] - c000) * az1, fz)
-        gz10 = wp.lerp((c101 - sums[km, j0, i1]) * az0, (sums[k2, j0, i1] - c100) * az1, fz)
-        gz01 = wp.lerp((c011 - sums[km, j1, i0]) * az0, (sums[k2, j1, i0] - c010) * az1, fz)
-        gz11 = wp.lerp((c111 - sums[km, j1, i1]) * az0, (sums[k2, j1, i1] - c110) * az1, fz)
+        gz00 = wp.lerp((c001 - at(sums, km, j0, i0)) * az0, (at(sums, k2, j0, i0) - c000) * az1, fz)
+        gz10 = wp.lerp((c101 - at(sums, km, j0, i1)) * az0, (at(sums, k2, j0, i1) - c100) * az1, fz)
+        gz01 = wp.lerp((c011 - at(sums, km, j1, i0)) * az0, (at(sums, k2, j1, i0) - c010) * az1, fz)
+        gz11 = wp.lerp((c111 - at(sums, km, j1, i1)) * az0, (at(sums, k2, j1, i1) - c110) * az1, fz)
         gz = wp.lerp(wp.lerp(gz00, gz10, fx), wp.lerp(gz01, gz11, fx), fy)
         return value, gx, gy, gz
 
     @wp.func(module=module)
-    def sample_cell(sums: wp.array3d(dtype=wp.vec2f), g: wp.vec3, dims: wp.vec3i):
+    def sample_cell(sums: wp.array3d(dtype=node), g: wp.vec3, dims: wp.vec3i):
         """(S0, S1) at g and its exact gradient per node spacing, both of the trilinear interpolant of the
         cell's 8 corners: no node beyond those that `sample` reads (the gradient is continuous inside a cell and
         jumps across cell faces; it is exact for fields linear in x, y, z)."""
@@ -212,8 +227,24 @@ def _make_sampling(module):
     def to_u8(c: float):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
-    return SimpleNamespace(axis_cell=axis_cell, corners=corners, sample=sample, sample_grad=sample_grad,
-                           sample_cell=sample_cell, sample_scalar=sample_scalar, classify=classify, to_u8=to_u8)
+    @wp.func(module=module)
+    def decoding(bounds: wp.array(dtype=wp.float32)):
+        """(f0, scale) of the grid's value encoding (see "The grid"): a field value is f0 + scale S0/S1. From
+        the bounds [lo, hi] of the values: (lo, hi - lo); (0, 1) when lo > hi (no value) and scale 1 when
+        hi = lo. A float32 grid holds the bounds (0, 1), so S0/S1 is the value itself."""
+        lo = bounds[0]
+        hi = bounds[1]
+        f0 = float(0.0)
+        scale = float(1.0)
+        if lo <= hi:
+            f0 = lo
+            if hi > lo:
+                scale = hi - lo
+        return f0, scale
+
+    return SimpleNamespace(axis_cell=axis_cell, at=at, corners=corners, sample=sample, sample_grad=sample_grad,
+                           sample_cell=sample_cell, sample_scalar=sample_scalar, classify=classify, to_u8=to_u8,
+                           decoding=decoding)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
@@ -263,9 +294,64 @@ def add_two_pairs(sums: wp.array3d(dtype=wp.vec2f), k: int, j: int, i: int, v: w
     ...
 
 
-def make_splat_kernels(kind, dim, real, module):
-    """Particle-side kernels for one smoothing kernel `kind`, dimension `dim` (2|3) and particle scalar type
-    `real` (the volume grid is float32 whatever `real` is).
+# The float16 grid (4 bytes a node, (S0, S1) as an f16x2 word): one node's pair in one red.global.add.noftz.f16x2,
+# four neighbouring nodes (i .. i + 3, node i 16-byte aligned: a flat index divisible by 4) in one 16-byte
+# red.global.add.noftz.v4.f16x2 (sm_90+). The float32 sums are rounded to nearest on the way (cvt.rn.f16x2.f32
+# packs its first operand into the upper half: (S1, S0) puts S0 at the lower address). Elsewhere Warp's
+# atomic_add of a vec2h. Lanes whose weight is not > 0 add zeros, as in _ADD_TWO_PAIRS.
+_ADD_PAIR_H = """
+wp::vec2h* p = wp::address(sums, k, j, i);
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("{ .reg .u64 g; .reg .b32 h; cvta.to.global.u64 g, %0; cvt.rn.f16x2.f32 h, %2, %1;"
+             " red.global.add.noftz.f16x2 [g], h; }"
+             :: "l"(p), "f"(v.c[0]), "f"(v.c[1]) : "memory");
+#else
+wp::atomic_add(p, wp::vec2h(wp::half(v.c[0]), wp::half(v.c[1])));
+#endif
+"""
+
+
+@wp.func_native(_ADD_PAIR_H)
+def add_pair_h(sums: wp.array3d(dtype=wp.vec2h), k: int, j: int, i: int, v: wp.vec2f):  # noqa: D103 (native)
+    ...
+
+
+_ADD_FOUR_PAIRS_H = """
+wp::vec2h* p = wp::address(sums, k, j, i);
+float a[4], b[4];
+for (int l = 0; l < 4; ++l) {
+    bool use = w.c[l] > 0.0f;
+    a[l] = use ? s0.c[l] : 0.0f;
+    b[l] = use ? w.c[l] : 0.0f;
+}
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("{ .reg .u64 g; .reg .b32 h0, h1, h2, h3; cvta.to.global.u64 g, %0;"
+             " cvt.rn.f16x2.f32 h0, %5, %1; cvt.rn.f16x2.f32 h1, %6, %2;"
+             " cvt.rn.f16x2.f32 h2, %7, %3; cvt.rn.f16x2.f32 h3, %8, %4;"
+             " red.global.add.noftz.v4.f16x2 [g], {h0, h1, h2, h3}; }"
+             :: "l"(p), "f"(a[0]), "f"(a[1]), "f"(a[2]), "f"(a[3]), "f"(b[0]), "f"(b[1]), "f"(b[2]), "f"(b[3])
+             : "memory");
+#else
+for (int l = 0; l < 4; ++l)
+    if (b[l] > 0.0f) wp::atomic_add(p + l, wp::vec2h(wp::half(a[l]), wp::half(b[l])));
+#endif
+"""
+
+
+@wp.func_native(_ADD_FOUR_PAIRS_H)
+def add_four_pairs_h(sums: wp.array3d(dtype=wp.vec2h), k: int, j: int, i: int, s0: wp.vec4f,  # noqa: D103 (native)
+                     w: wp.vec4f):
+    ...
+
+
+GRID_NODES = {"f32": wp.vec2f, "f16": wp.vec2h}
+"""Node type of the grid by precision: (S0, S1) in 8 bytes (float32) or 4 (float16, values encoded; see the
+module doc)."""
+
+
+def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
+    """Particle-side kernels for one smoothing kernel `kind`, dimension `dim` (2|3), particle scalar type
+    `real` and grid node type `node` (GRID_NODES: the grid is float32 or float16 whatever `real` is).
 
     - particle_volume(m, rho) -> V = m / rho [m^3] (m^2 in 2D)
     - cast_int(src int32) -> real (material ids)
@@ -274,6 +360,7 @@ def make_splat_kernels(kind, dim, real, module):
     - bin_particles(x, ...) -> sort cell (BRICK^3 nodes) of each particle, its rank in the cell, the counts
     - place_particles(...) -> (grid coordinates, V) and f of the particles in sort-cell order
     - macro_ranges(...) -> per macro cell the min/max of the values of the particles within r cells
+    - value_bounds(f, n) -> min/max of the finite values (the float16 grid's encoding)
     - scatter(...) -> atomically add (V f W, V W) of every particle to the nodes within 2h (see module doc)
     """
     vec3 = wp.types.vector(3, dtype=real)
@@ -282,6 +369,9 @@ def make_splat_kernels(kind, dim, real, module):
     support = SUPPORT_FACTOR
     B = BRICK
     INV_B = 1.0 / B  # (multiplying by it, not dividing by real(B): Warp 1.19 types the constant B once per kernel)
+    half = node == wp.vec2h
+    G = 4 if half else 2  # nodes per 16-byte atomic add
+    decoding = _make_sampling(module, node).decoding
 
     @wp.kernel(module=module)
     def particle_volume(m: wp.array(dtype=real), rho: wp.array(dtype=real), vol: wp.array(dtype=real)):
@@ -424,6 +514,38 @@ def make_splat_kernels(kind, dim, real, module):
         mx[c, b, a] = hi_v
 
     @wp.kernel(module=module)
+    def value_bounds(f: wp.array(dtype=real), n: int, stride: int, out: wp.array(dtype=wp.float32)):
+        """out[0] = min, out[1] = max of the finite values among the first n (float32; out preset to BIG,
+        -BIG): each of the `stride` threads strides over the array (coalesced), then one atomic pair."""
+        t = wp.tid()
+        lo_v = float(BIG)
+        hi_v = float(-BIG)
+        i = t
+        while i < n:
+            v = wp.float32(f[i])
+            if wp.isfinite(v):
+                lo_v = wp.min(lo_v, v)
+                hi_v = wp.max(hi_v, v)
+            i += stride
+        wp.atomic_min(out, 0, lo_v)
+        wp.atomic_max(out, 1, hi_v)
+
+    @wp.func(module=module)
+    def add_group(sums: wp.array3d(dtype=node), k: int, j: int, i: int, s0: wp.vec4f, w: wp.vec4f):
+        """GROUP neighbouring nodes from node i (aligned) in one 16-byte atomic add (lanes past GROUP unused)."""
+        if wp.static(half):
+            add_four_pairs_h(sums, k, j, i, s0, w)
+        else:
+            add_two_pairs(sums, k, j, i, wp.vec4f(s0[0], w[0], s0[1], w[1]))
+
+    @wp.func(module=module)
+    def add_node(sums: wp.array3d(dtype=node), k: int, j: int, i: int, v: wp.vec2f):
+        if wp.static(half):
+            add_pair_h(sums, k, j, i, v)
+        else:
+            add_pair(sums, k, j, i, v)
+
+    @wp.kernel(module=module)
     def scatter(
         pg: wp.array(dtype=vec4),
         pf: wp.array(dtype=real),
@@ -432,12 +554,15 @@ def make_splat_kernels(kind, dim, real, module):
         dims: wp.vec3i,
         dx: real,
         h: real,
+        bounds: wp.array(dtype=wp.float32),
         # outputs
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
     ):
         """Add (V f W, V W) of sorted particle tid (cell order: a warp works on neighbours) to every node within
-        its support sphere (each x-row's node range comes from the sphere); the sorted particles end at the
-        last sort cell's end (particles with a non-finite position were left out)."""
+        its support sphere (each x-row's node range comes from the sphere), GROUP aligned nodes per 16-byte
+        atomic add where two or more of them are in range; the sorted particles end at the last sort cell's
+        end (particles with a non-finite position were left out). A float16 grid gets the encoded value
+        (f - f0) / scale (`bounds`, see the module doc)."""
         c = wp.tid()
         last = starts.shape[0] - 1
         if c >= starts[last] + counts[last]:
@@ -450,6 +575,9 @@ def make_splat_kernels(kind, dim, real, module):
         kl = wp.max(int(wp.ceil(gv[2] - rg)), 0)
         kh = wp.min(int(wp.floor(gv[2] + rg)), dims[2] - 1)
         fp = pf[c]
+        if wp.static(half):
+            f0, scale = decoding(bounds)
+            fp = (fp - real(f0)) / real(scale)
         for k in range(kl, kh + 1):
             dz = (real(k) - gv[2]) * dx
             rz2 = R2 - dz * dz
@@ -465,38 +593,50 @@ def make_splat_kernels(kind, dim, real, module):
                         rx = wp.sqrt(rx2) * inv_dx
                         i0 = wp.max(int(wp.ceil(gv[0] - rx)), 0)
                         i1 = wp.min(int(wp.floor(gv[0] + rx)), dims[0] - 1)
-                        # parity of node (0, j, k)'s flat index (k ny + j) nx, without forming it (no int32 overflow)
-                        row = ((k % 2) * (dims[1] % 2) + j % 2) * (dims[0] % 2)
+                        # flat index of node (0, j, k), (k ny + j) nx, modulo GROUP, without forming it (no
+                        # int32 overflow)
+                        row = ((k % G) * (dims[1] % G) + j % G) * (dims[0] % G)
                         i = i0
                         while i <= i1:
-                            ddx = (real(i) - gv[0]) * dx
-                            # seed 001 eq (9): numerator V f W and Shepard denominator V W
-                            w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
-                            if (row + i) % 2 == 0 and i < i1:  # nodes i, i + 1 in one 16-byte red
-                                ddx2 = ddx + dx
-                                w2 = gv[3] * W(wp.sqrt(ryz2 + ddx2 * ddx2), h)
-                                add_two_pairs(sums, k, j, i, wp.vec4f(wp.float32(w * fp), wp.float32(w),
-                                                                      wp.float32(w2 * fp), wp.float32(w2)))
-                                i += 2
+                            gs = i - (row + i) % G  # the first node of i's aligned group
+                            ge = wp.min(gs + (G - 1), i1)  # its last node in range
+                            if ge > i and gs >= 0 and gs + (G - 1) < dims[0]:  # >= 2 nodes, group inside the row
+                                s0 = wp.vec4f()
+                                ws = wp.vec4f()
+                                for l in range(G):
+                                    q = gs + l
+                                    if q >= i and q <= ge:
+                                        ddx = (real(q) - gv[0]) * dx
+                                        # seed 001 eq (9): numerator V f W and Shepard denominator V W
+                                        w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
+                                        s0[l] = wp.float32(w * fp)
+                                        ws[l] = wp.float32(w)
+                                add_group(sums, k, j, gs, s0, ws)
+                                i = ge + 1
                             else:
+                                ddx = (real(i) - gv[0]) * dx
+                                w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)  # seed 001 eq (9)
                                 if w > real(0.0):
-                                    add_pair(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
+                                    add_node(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
                                 i += 1
 
     return SimpleNamespace(vec3=vec3, vec4=vec4, particle_volume=particle_volume, cast_int=cast_int,
                            strided_sample=strided_sample, bounding_box=bounding_box, bin_particles=bin_particles,
-                           place_particles=place_particles, macro_ranges=macro_ranges, scatter=scatter, module=module)
+                           place_particles=place_particles, macro_ranges=macro_ranges, value_bounds=value_bounds,
+                           scatter=scatter, module=module)
 
 
 # ---------------------------------------------------------------------------------------------------- grid side
-def make_grid_kernels(module):
-    """Kernels on the float32 grid: macro cells, slices, node values, isosurface field and mesh fix-ups."""
-    f = _make_sampling(module)
+def make_grid_kernels(module, node=wp.vec2f):
+    """Kernels on the grid of `node` (vec2f or vec2h) sums: macro cells, slices, node values, isosurface field
+    and mesh fix-ups. Values come out in the field's units (decoded with the grid's bounds)."""
+    f = _make_sampling(module, node)
     B = BRICK
 
     @wp.kernel(module=module)
     def macro_from_nodes(
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
+        bounds: wp.array(dtype=wp.float32),
         dims: wp.vec3i,
         # outputs
         mn: wp.array3d(dtype=wp.float32),
@@ -504,14 +644,15 @@ def make_grid_kernels(module):
     ):
         """Exact min/max of the node values (S1 > DEN_EPS) that each macro cell's samples read."""
         c, b, a = wp.tid()
+        f0, scale = f.decoding(bounds)
         lo_v = float(BIG)
         hi_v = float(-BIG)
         for kk in range(c * B, wp.min(c * B + B, dims[2] - 1) + 1):
             for jj in range(b * B, wp.min(b * B + B, dims[1] - 1) + 1):
                 for ii in range(a * B, wp.min(a * B + B, dims[0] - 1) + 1):
-                    s = sums[kk, jj, ii]
+                    s = f.at(sums, kk, jj, ii)
                     if s[1] > DEN_EPS:
-                        v = s[0] / s[1]
+                        v = f0 + scale * (s[0] / s[1])
                         lo_v = wp.min(lo_v, v)
                         hi_v = wp.max(hi_v, v)
         mn[c, b, a] = lo_v
@@ -603,7 +744,8 @@ def make_grid_kernels(module):
 
     @wp.kernel(module=module)
     def slice_image(
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
+        bounds: wp.array(dtype=wp.float32),
         dims: wp.vec3i,
         g0: wp.vec3,
         ga: wp.vec3,
@@ -625,9 +767,11 @@ def make_grid_kernels(module):
             if g[a] < -0.5 or g[a] > float(dims[a]) - 0.5:
                 inside = False
         if inside:
+            f0, scale = f.decoding(bounds)
             s = f.sample(sums, g, dims)
             if s[1] > DEN_EPS:
-                c, dop = f.classify(tf, s[0] / s[1], vmin, inv_range)
+                # the transfer function's range in the grid's encoding: (f - vmin) / range = (S0/S1 - vmin') / range'
+                c, dop = f.classify(tf, s[0] / s[1], (vmin - f0) / scale, inv_range * scale)
                 cov = wp.min(s[1], 1.0)
                 rgb = cov * wp.vec3(c[0], c[1], c[2]) + (1.0 - cov) * background
         img[py, px, 0] = f.to_u8(rgb[0])
@@ -636,18 +780,21 @@ def make_grid_kernels(module):
         img[py, px, 3] = wp.uint8(255)
 
     @wp.kernel(module=module)
-    def node_values(sums: wp.array3d(dtype=wp.vec2f), fill: float, out: wp.array3d(dtype=float)):
-        """Shepard-normalised value S0/S1 at every node (`fill` where S1 <= DEN_EPS)."""
+    def node_values(sums: wp.array3d(dtype=node), bounds: wp.array(dtype=wp.float32), fill: float,
+                    out: wp.array3d(dtype=float)):
+        """Shepard-normalised value f0 + scale S0/S1 at every node (`fill` where S1 <= DEN_EPS)."""
         k, j, i = wp.tid()
-        s = sums[k, j, i]
+        f0, scale = f.decoding(bounds)
+        s = f.at(sums, k, j, i)
         v = fill
         if s[1] > DEN_EPS:
-            v = s[0] / s[1]
+            v = f0 + scale * (s[0] / s[1])
         out[k, j, i] = v
 
     @wp.kernel(module=module)
     def iso_field(
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
+        bounds: wp.array(dtype=wp.float32),
         level: float,
         sign: float,
         inv_scale: float,
@@ -660,13 +807,14 @@ def make_grid_kernels(module):
         the bodies (min with S1 - 1/2), so that a level set that reaches a free surface closes along it.
         Coverage field: sign (S1 - level). Nodes that no particle reaches are outside."""
         k, j, i = wp.tid()
-        s = sums[k, j, i]
+        s = f.at(sums, k, j, i)
         if coverage_field != 0:
             v = sign * (s[1] - level)
         else:
+            f0, scale = f.decoding(bounds)
             v = float(-1.0)
             if s[1] > DEN_EPS:
-                v = sign * (s[0] / s[1] - level) * inv_scale
+                v = sign * (f0 + scale * (s[0] / s[1]) - level) * inv_scale
             if clip != 0:
                 v = wp.min(v, s[1] - 0.5)
         phi[k, j, i] = v
@@ -721,7 +869,7 @@ def make_grid_kernels(module):
 
 
 # ---------------------------------------------------------------------------------------------------- ray caster
-def make_raycast_kernel(shading, skip_empty, module):
+def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
     """The volume ray caster, with gradient shading and empty-space skipping compiled in or out.
 
     One thread per pixel, threads grouped in 8 x 4 pixel tiles so a warp's rays stay close in the volume.
@@ -748,7 +896,7 @@ def make_raycast_kernel(shading, skip_empty, module):
     """
     if shading not in ("none", "cell", "central"):
         raise ValueError(f"shading must be 'none', 'cell' or 'central', got {shading!r}")
-    f = _make_sampling(module)
+    f = _make_sampling(module, node)
     B = BRICK
     lit = shading != "none"
     central = shading == "central"
@@ -773,7 +921,7 @@ def make_raycast_kernel(shading, skip_empty, module):
 
     @wp.func(module=module)
     def composite(
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
         dims: wp.vec3i,
         g: wp.vec3,
         d: wp.vec3,
@@ -826,7 +974,8 @@ def make_raycast_kernel(shading, skip_empty, module):
 
     @wp.kernel(module=module)
     def raycast(
-        sums: wp.array3d(dtype=wp.vec2f),
+        sums: wp.array3d(dtype=node),
+        bounds: wp.array(dtype=wp.float32),
         vis: wp.array3d(dtype=wp.uint8),
         dims: wp.vec3i,
         mdims: wp.vec3i,
@@ -857,6 +1006,11 @@ def make_raycast_kernel(shading, skip_empty, module):
         py = (tile // tiles_x) * 4 + lane // 8
         if px >= width or py >= height:
             return
+        # the transfer function's range in the grid's encoding (f = f0 + scale S0/S1; a float32 grid: f0 = 0,
+        # scale = 1): classify then takes S0/S1 directly, and d(opacity)/d(S0/S1) comes out in those units
+        f0, scale = f.decoding(bounds)
+        vmin_e = (vmin - f0) / scale
+        inv_e = inv_range * scale
         su = 2.0 * (float(px) + 0.5) / float(width) - 1.0
         sv = 1.0 - 2.0 * (float(py) + 0.5) / float(height)
         d = wp.normalize(fwd + su * right + sv * up)
@@ -895,7 +1049,7 @@ def make_raycast_kernel(shading, skip_empty, module):
                     if vis[mc, mb, ma] != wp.uint8(0):
                         ts = t_in + (float(k) + 0.5) * step
                         while ts < t_end and A < termination:
-                            col, A = composite(sums, dims, o + dg * ts, d, tf, vmin, inv_range, extinction, step,
+                            col, A = composite(sums, dims, o + dg * ts, d, tf, vmin_e, inv_e, extinction, step,
                                                light, col, A)
                             k += 1
                             ts = t_in + (float(k) + 0.5) * step
@@ -922,7 +1076,7 @@ def make_raycast_kernel(shading, skip_empty, module):
                 k = int(0)
                 ts = t_in + 0.5 * step
                 while ts < t_out and A < termination:
-                    col, A = composite(sums, dims, o + dg * ts, d, tf, vmin, inv_range, extinction, step, light,
+                    col, A = composite(sums, dims, o + dg * ts, d, tf, vmin_e, inv_e, extinction, step, light,
                                        col, A)
                     k += 1
                     ts = t_in + (float(k) + 0.5) * step

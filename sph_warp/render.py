@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import warp as wp
 
-from .kernels.render import BIG, BRICK, make_grid_kernels, make_raycast_kernel, make_splat_kernels
+from .kernels.render import BIG, BRICK, GRID_NODES, make_grid_kernels, make_raycast_kernel, make_splat_kernels
 from .kernels.smoothing import KERNELS, SUPPORT_FACTOR
 from .kernels import forward_module
 
@@ -345,17 +345,19 @@ def _module_name(prefix, *config):
     return f"sph_warp_render_{prefix}_" + hashlib.sha1(repr(config).encode()).hexdigest()[:10]
 
 
-def _splat_kernels(kind, dim, real):
-    key = ("splat", kind, dim, real.__name__)
+def _splat_kernels(kind, dim, real, precision="f32"):
+    key = ("splat", kind, dim, real.__name__, precision)
     if key not in _CACHE:
-        _CACHE[key] = make_splat_kernels(kind, dim, real, forward_module(_module_name("splat", *key)))
+        _CACHE[key] = make_splat_kernels(kind, dim, real, forward_module(_module_name("splat", *key)),
+                                         GRID_NODES[precision])
     return _CACHE[key]
 
 
-def _grid_kernels():
-    if "grid" not in _CACHE:
-        _CACHE["grid"] = make_grid_kernels(forward_module(_module_name("grid", 1)))
-    return _CACHE["grid"]
+def _grid_kernels(precision="f32"):
+    key = ("grid", precision)
+    if key not in _CACHE:
+        _CACHE[key] = make_grid_kernels(forward_module(_module_name("grid", 1, precision)), GRID_NODES[precision])
+    return _CACHE[key]
 
 
 SHADING = ("none", "cell", "central")
@@ -374,10 +376,10 @@ def shading_mode(shading):
     return shading
 
 
-def _raycast_kernel(shading, skip_empty):
-    key = ("raycast", shading_mode(shading), bool(skip_empty))
+def _raycast_kernel(shading, skip_empty, precision="f32"):
+    key = ("raycast", shading_mode(shading), bool(skip_empty), precision)
     if key not in _CACHE:
-        _CACHE[key] = make_raycast_kernel(key[1], key[2], forward_module(_module_name(*key)))
+        _CACHE[key] = make_raycast_kernel(key[1], key[2], forward_module(_module_name(*key)), GRID_NODES[precision])
     return _CACHE[key]
 
 
@@ -464,14 +466,21 @@ class VolumeRenderer:
         resolution: nodes along the longest edge (>= 2).
         device: Warp device (default: Warp's default device).
         dim: 3, or 2 for plane runs (one layer of nodes at z = 0; slices only).
+        precision: "f32" (default) or "f16", the grid's sums. f16 halves the memory (4 bytes a node) and with it
+            the splat's and the ray caster's memory traffic; it stores the values relative to their range, so a
+            value carries an error up to about 2 K 2^-11 of the range at a node that K particles reach (f32:
+            2 K 2^-24 of the largest value). Meant for live views and movies; keep f32 for numbers.
 
     The grid holds (S0, S1) = (sum V f W, sum V W) per node (see sph_warp.kernels.render); memory 8 bytes per
-    node (1 GiB at 512^3).
+    node in f32 (1 GiB at 512^3), 4 in f16.
     """
 
-    def __init__(self, lo, hi, resolution=128, device=None, dim=3):
+    def __init__(self, lo, hi, resolution=128, device=None, dim=3, precision="f32"):
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
+        if precision not in GRID_NODES:
+            raise ValueError(f"grid precision must be one of {', '.join(GRID_NODES)}, got {precision!r}")
+        self.precision = precision
         self.dim = dim
         self.device = wp.get_device(device)
         self.resolution = int(resolution)
@@ -483,15 +492,19 @@ class VolumeRenderer:
         self._tf_cache = {}
         self._scratch = {}
         self._side = None  # the side stream of the splat's memset (GPU)
+        # the value bounds of the grid's encoding (f = f0 + scale S0/S1, see sph_warp.kernels.render): (0, 1) for
+        # f32, so that S0/S1 is the value; an f16 splat computes them on the device
+        self.bounds = wp.array([0.0, 1.0], dtype=wp.float32, device=self.device)
+        self._bounds_reset = wp.array([BIG, -BIG], dtype=wp.float32, device=self.device)
         self.set_bounds(lo, hi)
 
     # ------------------------------------------------------------------ geometry
     @classmethod
-    def around(cls, x, h=0.0, resolution=128, margin=0.1, device=None, dim=3):
+    def around(cls, x, h=0.0, resolution=128, margin=0.1, device=None, dim=3, precision="f32"):
         """Renderer whose box holds the points x ((n, 3) [m], numpy or Warp: copied to the host once), grown by
         `margin` times the box size plus 2h [m] on every side."""
         lo, hi = box_around(x.numpy() if isinstance(x, wp.array) else x, h, margin, dim)
-        return cls(lo, hi, resolution, device, dim)
+        return cls(lo, hi, resolution, device, dim, precision)
 
     def set_bounds(self, lo, hi):
         """Move the grid to the box [lo, hi] [m]; the arrays are reallocated only if the node counts change.
@@ -515,7 +528,7 @@ class VolumeRenderer:
             shape = (dims[2], dims[1], dims[0])
             mshape = (mdims[2], mdims[1], mdims[0])
             with wp.ScopedDevice(self.device):
-                self.sums = wp.zeros(shape, dtype=wp.vec2f)
+                self.sums = wp.zeros(shape, dtype=GRID_NODES[self.precision])
                 self.macro_min = wp.zeros(mshape, dtype=wp.float32)
                 self.macro_max = wp.zeros(mshape, dtype=wp.float32)
                 self._tmp_min = wp.zeros(mshape, dtype=wp.float32)
@@ -568,7 +581,7 @@ class VolumeRenderer:
         if not h > 0.0:
             raise ValueError(f"smoothing length must be > 0 m, got {h}")
         real = _scalar_type(x)
-        k = _splat_kernels(kernel, self.dim, real)
+        k = _splat_kernels(kernel, self.dim, real, self.precision)
         n = x.shape[0]
         if values.shape[0] != n or volume.shape[0] != n:
             raise ValueError("x, values and volume need one entry per particle")
@@ -584,11 +597,16 @@ class VolumeRenderer:
         cleared = self._clear_grid()
         try:
             pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, nbins, counts, starts)
+            if self.precision == "f16":  # the encoding's bounds: those of the (finite) values
+                wp.copy(self.bounds, self._bounds_reset)
+                threads = min(n, 4096)
+                wp.launch(k.value_bounds, dim=threads, inputs=[values, n, threads], outputs=[self.bounds],
+                          device=self.device)
         finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
             if cleared is not None:
                 wp.get_stream(self.device).wait_event(cleared)
         dims, _ = self._args()
-        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h)],
+        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h), self.bounds],
                   outputs=[self.sums], device=self.device)
         self._version += 1
 
@@ -636,7 +654,7 @@ class VolumeRenderer:
     def _dilate(self, r):
         """Widen the macro cells' [min, max] by r cells (result in self.macro_min/max; the two buffer pairs
         swap roles instead of copying)."""
-        g = _grid_kernels()
+        g = _grid_kernels(self.precision)
         _, mdims = self._args()
         src = (self.macro_min, self.macro_max)
         dst = (self._tmp_min, self._tmp_max)
@@ -662,11 +680,18 @@ class VolumeRenderer:
         cov = np.ones_like(values) if coverage is None else np.asarray(coverage, dtype=np.float64)
         if values.shape != self.shape or cov.shape != self.shape:
             raise ValueError(f"volume arrays must have shape {self.shape} (nz, ny, nx)")
-        s = np.stack([values * cov, cov], axis=-1).astype(np.float32)
-        self.sums.assign(wp.array(s, dtype=wp.vec2f, device=self.device))
-        g = _grid_kernels()
+        f0, scale = 0.0, 1.0
+        if self.precision == "f16":  # encode relative to the range of the values shown (see the class doc)
+            shown = values[(cov > 0.0) & np.isfinite(values)]
+            lo_v, hi_v = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
+            f0, scale = lo_v, (hi_v - lo_v if hi_v > lo_v else 1.0)
+            self.bounds.assign(np.array([f0, f0 + scale], dtype=np.float32))
+        s = np.stack([(values - f0) / scale * cov, cov], axis=-1)
+        self.sums.assign(wp.array(s.astype(np.float16 if self.precision == "f16" else np.float32),
+                                  dtype=GRID_NODES[self.precision], device=self.device))
+        g = _grid_kernels(self.precision)
         dims, _ = self._args()
-        wp.launch(g.macro_from_nodes, dim=self.macro_min.shape, inputs=[self.sums, dims],
+        wp.launch(g.macro_from_nodes, dim=self.macro_min.shape, inputs=[self.sums, self.bounds, dims],
                   outputs=[self.macro_min, self.macro_max], device=self.device)
         self._version += 1
 
@@ -674,13 +699,14 @@ class VolumeRenderer:
     def values(self, fill=0.0):
         """(nz, ny, nx) Shepard-normalised node values on the host (`fill` where no particle reaches)."""
         out = wp.empty(self.shape, dtype=float, device=self.device)
-        wp.launch(_grid_kernels().node_values, dim=self.shape, inputs=[self.sums, float(fill)], outputs=[out],
+        wp.launch(_grid_kernels(self.precision).node_values, dim=self.shape,
+                  inputs=[self.sums, self.bounds, float(fill)], outputs=[out],
                   device=self.device)
         return out.numpy()
 
     def coverage(self):
         """(nz, ny, nx) Shepard denominators sum V W on the host (about 1 inside the bodies)."""
-        return self.sums.numpy()[..., 1]
+        return self.sums.numpy()[..., 1].astype(np.float32)
 
     def value_range(self):
         """(min, max) of the values the grid can show (from the macro cells; (nan, nan) when empty)."""
@@ -713,7 +739,7 @@ class VolumeRenderer:
     def _visibility(self, tf, rmax, key):
         vkey = (self._version, key)
         if self._vis_key != vkey:
-            wp.launch(_grid_kernels().visibility, dim=self.macro_min.shape,
+            wp.launch(_grid_kernels(self.precision).visibility, dim=self.macro_min.shape,
                       inputs=[self.macro_min, self.macro_max, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), rmax],
                       outputs=[self.visible], device=self.device)
             self._vis_key = vkey
@@ -743,7 +769,7 @@ class VolumeRenderer:
         width, height = int(width), int(height)
         table, rmax, key = self._tf_device(tf)
         vis = self._visibility(tf, rmax, key) if skip_empty else self.visible
-        kernel = _raycast_kernel(shading, skip_empty)
+        kernel = _raycast_kernel(shading, skip_empty, self.precision)
         eye, fwd, right, up = camera.kernel_args(width, height)
         if out is None:
             out = wp.empty((height, width, 4), dtype=wp.uint8, device=self.device)
@@ -754,8 +780,8 @@ class VolumeRenderer:
         wp.launch(
             kernel,
             dim=tiles * 32,
-            inputs=[self.sums, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx), table,
-                    float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd, right,
+            inputs=[self.sums, self.bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx),
+                    table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd, right,
                     up, width, height, float(step * self.dx), float(termination), wp.vec3(*map(float, background)),
                     wp.vec4(*map(float, light))],
             outputs=[out],
@@ -796,8 +822,8 @@ class VolumeRenderer:
         table, _, _ = self._tf_device(tf)
         img = wp.empty((height, width, 4), dtype=wp.uint8, device=self.device)
         dims, _ = self._args()
-        wp.launch(_grid_kernels().slice_image, dim=(height, width),
-                  inputs=[self.sums, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table, float(tf.vmin),
+        wp.launch(_grid_kernels(self.precision).slice_image, dim=(height, width),
+                  inputs=[self.sums, self.bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table, float(tf.vmin),
                           float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background))],
                   outputs=[img], device=self.device)
         return img
@@ -828,13 +854,13 @@ class VolumeRenderer:
             raise ValueError(f"field must be 'value' or 'coverage', got {field!r}")
         if inside not in ("above", "below"):
             raise ValueError(f"inside must be 'above' or 'below', got {inside!r}")
-        g = _grid_kernels()
+        g = _grid_kernels(self.precision)
         vmin, vmax = self.value_range()
         scale = max(abs(vmax - level), abs(level - vmin)) if math.isfinite(vmin) else 1.0
         scale = scale if scale > 0.0 else 1.0
         phi = wp.empty(self.shape, dtype=float, device=self.device)
         wp.launch(g.iso_field, dim=self.shape,
-                  inputs=[self.sums, float(level), 1.0 if inside == "above" else -1.0, float(1.0 / scale),
+                  inputs=[self.sums, self.bounds, float(level), 1.0 if inside == "above" else -1.0, float(1.0 / scale),
                           int(field == "coverage"), int(clip_to_body)],
                   outputs=[phi], device=self.device)
         from warp.geometry import IsoSurfaceMarchingCubes

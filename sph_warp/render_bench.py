@@ -27,6 +27,7 @@ Run the baseline in the same device command and compare (`--baseline PATH` runs 
 """
 
 import argparse
+import itertools
 import json
 import math
 import re
@@ -71,13 +72,14 @@ def _baseline_tf(dx):
     return TransferFunction(colors, 0.0, 1.0, opacity=opacity, extinction=-math.log(1.0 - 0.01) / (0.5 * dx))
 
 
-def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10):
-    """Splat and ray-cast timings on an n^3 grid; returns a dict (times in ms)."""
+def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10, precision="f32"):
+    """Splat and ray-cast timings on an n^3 grid of `precision` sums; returns a dict (times in ms; "image":
+    the shaded image, host uint8)."""
     from .render import Camera, VolumeRenderer
 
     x, f = ball(npart)
     vol_each = 4.0 / 3.0 * math.pi * 0.45**3 / npart
-    r = VolumeRenderer((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), resolution=n, device=device)
+    r = VolumeRenderer((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), resolution=n, device=device, precision=precision)
     h = r.dx if h_mode == "voxel" else 1.3 * vol_each ** (1.0 / 3.0)
     xa = wp.array(x, dtype=wp.vec3, device=device)
     fa = wp.array(f, dtype=wp.float32, device=device)
@@ -87,18 +89,21 @@ def bench_grid(n, npart, image, device, h_mode="voxel", repeats=10):
     tf = _baseline_tf(r.dx)
     cam = Camera.look_at((0.5, 0.5, -1.2), (0.5, 0.5, 0.0), up=(0.0, 1.0, 0.0), fov=2.0 * math.degrees(math.atan(0.5)))
     out = wp.empty((image, image, 4), dtype=wp.uint8, device=device)
-    row = {"grid": n, "particles": npart, "image": image, "h_mode": h_mode, "h_over_dx": h / r.dx,
+    row = {"grid": n, "grid_precision": precision, "particles": npart, "image": image, "h_mode": h_mode,
+           "h_over_dx": h / r.dx,
            "pairs_per_particle": 4.0 / 3.0 * math.pi * (2.0 * h / r.dx) ** 3, "splat_ms": t_splat * 1e3,
            "splat_phases_ms": phases}
     for name, shading in (("flat", "none"), ("shaded", "cell"), ("central", "central")):
         t = _timeit(lambda: r.render(cam, tf, image, image, shading=shading, termination=0.98, out=out), device,
                     2 * repeats)
         row[f"raycast_{name}_ms"] = t * 1e3
+        if shading == "cell":
+            shaded = out.numpy()
     t = _timeit(lambda: r.render(cam, tf, image, image, shading=False, termination=0.98, skip_empty=False, out=out),
                 device, repeats)
     row["raycast_flat_noskip_ms"] = t * 1e3
     row["mean_alpha"] = float(out.numpy()[..., 3].mean() / 255.0)
-    return row
+    return row, shaded
 
 
 def splat_phases(fn, device):
@@ -125,7 +130,7 @@ def splat_phases(fn, device):
     return out
 
 
-def bench_live(npart, n, image, device, moves=20):
+def bench_live(npart, n, image, device, moves=20, precision="f32"):
     """A live view between simulation updates: `npart` particles of the baseline's ball splatted once onto an
     n^3 grid with the simulation's h (1.3 (V/N)^(1/3)), then the camera orbits; each move is one shaded ray
     cast plus the copy of the image to the host. Times in ms."""
@@ -133,7 +138,7 @@ def bench_live(npart, n, image, device, moves=20):
 
     x, f = ball(npart)
     vol_each = 4.0 / 3.0 * math.pi * 0.45**3 / npart
-    r = VolumeRenderer((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), resolution=n, device=device)
+    r = VolumeRenderer((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), resolution=n, device=device, precision=precision)
     h = 1.3 * vol_each ** (1.0 / 3.0)
     xa = wp.array(x, dtype=wp.vec3, device=device)
     fa = wp.array(f, dtype=wp.float32, device=device)
@@ -150,8 +155,8 @@ def bench_live(npart, n, image, device, moves=20):
         r.render(cam, tf, image, image, shading=True, termination=0.98, out=out).numpy()
 
     t = _timeit(move, device, moves, warm=2)
-    return {"live_particles": npart, "grid": n, "image": image, "h_over_dx": h / r.dx, "splat_ms": t_splat * 1e3,
-            "camera_move_ms": t * 1e3}
+    return {"live_particles": npart, "grid": n, "grid_precision": precision, "image": image, "h_over_dx": h / r.dx,
+            "splat_ms": t_splat * 1e3, "camera_move_ms": t * 1e3}
 
 
 def bench_render_vs_step(n1, device, resolution, image, steps=10):
@@ -210,6 +215,8 @@ def main(argv=None):
     p.add_argument("--live-particles", type=int, default=None,
                    help="live-view test: particles (default 1e7, 2e4 on a CPU; 0 skips it)")
     p.add_argument("--live-grid", type=int, default=None, help="live-view grid nodes per edge (default 512, 32)")
+    p.add_argument("--grid-precision", nargs="+", default=["f32"], choices=("f32", "f16"),
+                   help="precision of the grid's sums (several: each is timed; f16 images are compared with f32)")
     p.add_argument("--baseline", default=None, help="path of naive_raycast.py: run it first and print ratios")
     p.add_argument("--json", default=None, help="also write all rows to this JSON file")
     a = p.parse_args(argv)
@@ -225,35 +232,49 @@ def main(argv=None):
           flush=True)
     base = run_baseline(a.baseline) if a.baseline else {}
     rows = []
-    print(f"{'grid':>6} {'h':>6} {'h/dx':>5} {'pairs':>7} {'splat ms':>9} {'flat ms':>8} {'shaded ms':>9} "
+    print(f"{'grid':>6} {'prec':>4} {'h':>6} {'h/dx':>5} {'pairs':>7} {'splat ms':>9} {'flat ms':>8} "
+          f"{'shaded ms':>9} "
           f"{'central ms':>10} {'noskip ms':>9} {'FPS shaded':>10} {'FPS +splat':>10} {'vs naive':>22}", flush=True)
-    for n in grids:
-        for mode in a.h_modes:
-            r = bench_grid(n, npart, image, device, mode, repeats)
-            rows.append(r)
-            ratio = ""
-            if n in base:
-                bs, br = base[n]
-                r["naive_splat_ms"], r["naive_raycast_ms"] = bs, br
-                ratio = f"splat {bs / r['splat_ms']:.2f}x cast {br / r['raycast_shaded_ms']:.2f}x"
-            fps = 1e3 / r["raycast_shaded_ms"]
-            both = 1e3 / (r["raycast_shaded_ms"] + r["splat_ms"])
-            print(f"{n:>5}^3 {mode:>6} {r['h_over_dx']:>5.2f} {r['pairs_per_particle']:>7.0f} {r['splat_ms']:>9.3f} "
-                  f"{r['raycast_flat_ms']:>8.3f} {r['raycast_shaded_ms']:>9.3f} {r['raycast_central_ms']:>10.3f} "
-                  f"{r['raycast_flat_noskip_ms']:>9.3f} "
-                  f"{fps:>10.0f} {both:>10.0f} {ratio:>22}", flush=True)
-            if r["splat_phases_ms"]:
-                print("        splat phases [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in
-                                                         sorted(r["splat_phases_ms"].items(), key=lambda e: -e[1])),
-                      flush=True)
+    first = {}
+    for n, mode, prec in itertools.product(grids, a.h_modes, a.grid_precision):
+        r, shaded = bench_grid(n, npart, image, device, mode, repeats, prec)
+        rows.append(r)
+        if prec == a.grid_precision[0]:
+            first[n, mode] = shaded
+        else:  # the image against the first precision's (RGBA levels of 255)
+            d = np.abs(shaded.astype(np.int16) - first[n, mode].astype(np.int16))
+            r["image_vs_" + a.grid_precision[0]] = {"max": int(d.max()), "mean": float(d.mean()),
+                                                   "over_2": float((d > 2).mean())}
+        ratio = ""
+        if n in base:
+            bs, br = base[n]
+            r["naive_splat_ms"], r["naive_raycast_ms"] = bs, br
+            ratio = f"splat {bs / r['splat_ms']:.2f}x cast {br / r['raycast_shaded_ms']:.2f}x"
+        fps = 1e3 / r["raycast_shaded_ms"]
+        both = 1e3 / (r["raycast_shaded_ms"] + r["splat_ms"])
+        print(f"{n:>5}^3 {prec:>4} {mode:>6} {r['h_over_dx']:>5.2f} {r['pairs_per_particle']:>7.0f} "
+              f"{r['splat_ms']:>9.3f} "
+              f"{r['raycast_flat_ms']:>8.3f} {r['raycast_shaded_ms']:>9.3f} {r['raycast_central_ms']:>10.3f} "
+              f"{r['raycast_flat_noskip_ms']:>9.3f} "
+              f"{fps:>10.0f} {both:>10.0f} {ratio:>22}", flush=True)
+        if r["splat_phases_ms"]:
+            print("        splat phases [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                                     sorted(r["splat_phases_ms"].items(), key=lambda e: -e[1])),
+                  flush=True)
+        for key, d in r.items():
+            if key.startswith("image_vs_"):
+                print(f"        shaded image against {key[9:]}: max {d['max']} levels, mean {d['mean']:.4f}, "
+                      f"{100.0 * d['over_2']:.3f} % of channels off by more than 2", flush=True)
     live_n = a.live_particles if a.live_particles is not None else (10_000_000 if on_gpu else 20_000)
     if live_n > 0:
         lg = a.live_grid or (512 if on_gpu else 32)
-        lv = bench_live(live_n, lg, image, device)
-        rows.append(lv)
-        print(f"\nlive view: {live_n:,} particles on {lg}^3 (h/dx = {lv['h_over_dx']:.2f}): "
-              f"splat {lv['splat_ms']:.2f} ms per simulation update; camera move (shaded ray cast + copy of "
-              f"the {image}^2 image) {lv['camera_move_ms']:.2f} ms = {1e3 / lv['camera_move_ms']:.0f} FPS", flush=True)
+        for prec in a.grid_precision:
+            lv = bench_live(live_n, lg, image, device, precision=prec)
+            rows.append(lv)
+            print(f"\nlive view ({prec} grid): {live_n:,} particles on {lg}^3 (h/dx = {lv['h_over_dx']:.2f}): "
+                  f"splat {lv['splat_ms']:.2f} ms per simulation update; camera move (shaded ray cast + copy of "
+                  f"the {image}^2 image) {lv['camera_move_ms']:.2f} ms = {1e3 / lv['camera_move_ms']:.0f} FPS",
+                  flush=True)
     if not a.no_sim:
         n1 = a.sim_size or (100 if on_gpu else 10)
         res = a.sim_resolution or (256 if on_gpu else 32)

@@ -33,10 +33,10 @@ def impact_parameters(cam, width, height, center=(0.0, 0.0, 0.0)):
     return np.linalg.norm(w[None, None, :] - (d @ w)[..., None] * d, axis=-1)
 
 
-def distance_volume(res, center=(0.0, 0.0, 0.0), device="cpu"):
+def distance_volume(res, center=(0.0, 0.0, 0.0), device="cpu", precision="f32"):
     """A renderer holding v = R - |y - center| (a sphere of radius R where v > 0), coverage 1 everywhere."""
     c = np.asarray(center, dtype=np.float64)
-    r = VolumeRenderer(c - 1.3 * R, c + 1.3 * R, resolution=res, device=device)
+    r = VolumeRenderer(c - 1.3 * R, c + 1.3 * R, resolution=res, device=device, precision=precision)
     r.load_volume(R - np.linalg.norm(r.node_positions() - c, axis=-1))
     return r
 
@@ -86,10 +86,65 @@ def test_splat_is_the_shepard_sph_interpolation(device, dim, h_over_dx, res, rea
     assert np.abs(v[cov > 1e-6] / 3.5e7 - 1.0).max() < 2.0 * eps  # the same fp32 bound on S0 and S1, relative
 
 
-def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
+def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
+    """The f16 grid stores (sum V W (f - f0)/scale, sum V W) with (f0, f0 + scale) the bounds of the values,
+    each sum rounded to float16 (unit roundoff u = 2^-11) at every one of its K atomic adds. For K non-negative
+    terms rounded to nearest in any order, |error| <= gamma_K S + a with gamma_K = K u / (1 - K u) (plus each
+    term's float32 rounding, 6 ulps) and a = K 2^-25 (half the spacing of float16's subnormals, below 2^-14,
+    where the rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by
+    <= 2 (gamma S1 + a) / ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding.
+    K is counted node by node (the particles within 2h). A node one particle reaches holds its float32 weight rounded once to float16, bit for bit; a
+    constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that plain float16 sums of
+    f V W could not resolve."""
+    dx = 1.0e-3
+    h = 1.3 * dx
+    p = lattice_sphere(4.0e-3, dx, center=(0.2e-3, -0.1e-3, 0.3e-3))
+    f = 1.0e8 * (1.0 + 0.4 * p[:, 0] / R - 0.2 * p[:, 2] / R)
+    vol = np.full(len(p), dx**3)
+    xa = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+    va = wp.array(vol.astype(np.float32), dtype=wp.float32, device=device)
+    fa = wp.array(f.astype(np.float32), dtype=wp.float32, device=device)
+    r16 = VolumeRenderer.around(p, h=h, resolution=22, device=device, precision="f16")
+    r32 = VolumeRenderer.around(p, h=h, resolution=22, device=device)
+    r16.splat(xa, fa, va, h)
+    r32.splat(xa, fa, va, h)
+    assert r16.sums.numpy().dtype == np.float16 and r16.sums.numpy().nbytes * 2 == r32.sums.numpy().nbytes
+    f0, f1 = r16.bounds.numpy()
+    assert f0 == f.astype(np.float32).min() and f1 == f.astype(np.float32).max()
+    nodes = r16.node_positions().reshape(-1, 3)
+    K = (np.linalg.norm(nodes[:, None, :] - p[None, :, :], axis=-1) < 2.0 * h).sum(axis=1)
+    ref, wsum = interpolate(p, vol, f, nodes, h, dim=3, device=device)
+    cov = r16.coverage().reshape(-1)
+    val = r16.values().reshape(-1)
+    u = 2.0**-11
+    gamma = K * u / (1.0 - K * u) + 6.0 * 2.0**-24
+    a = K * 2.0**-25
+    assert np.all(np.abs(cov - wsum) <= gamma * wsum + a)
+    reached = wsum > 1e-3
+    assert reached.sum() > 1000 and (K[reached] == 1).sum() > 50
+    scale = float(f1) - float(f0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = 2.0 * (gamma * wsum + a) / ((1.0 - gamma) * wsum - a)
+    bound = ratio * scale + 4.0 * 2.0**-24 * (abs(float(f0)) + scale)
+    assert np.all(np.abs(val[reached] - ref[reached]) <= bound[reached])
+    assert np.all(val[wsum == 0.0] == 0.0) and np.all(cov[wsum == 0.0] == 0.0)
+    single = K == 1
+    np.testing.assert_array_equal(r16.sums.numpy()[..., 1].reshape(-1)[single],
+                                  r32.sums.numpy()[..., 1].reshape(-1)[single].astype(np.float16))
+    print(f"f16 grid: value error max {np.abs(val - ref)[reached].max() / scale:.2e} of the range (bound at the "
+          f"worst node {bound[reached].max() / scale:.2e}), K up to {K.max()}")
+    r16.splat(xa, wp.full(len(p), 3.5e7, dtype=wp.float32, device=device), va, h)
+    v = r16.values().reshape(-1)
+    assert np.all(v[r16.coverage().reshape(-1) > 1e-6] == np.float32(3.5e7))
+
+
+@pytest.mark.parametrize("precision", ["f32", "f16"])
+def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device, precision):
     """Splatting body A (with a non-finite value and a particle outside the box), then body B, leaves the grid
     of a fresh renderer that splatted B only; so does a splat after a loaded volume. The non-finite value
-    reaches exactly the nodes within its particle's support."""
+    reaches exactly the nodes within its particle's support. (On a GPU the atomics add in another order: f32
+    sums agree to 1e-6 of the largest, f16 ones to twice the bound of test_f16_grid_holds_the_sums..., with K
+    the lattice points within 2h of a node.)"""
     dx = 1.0e-3
     h = 1.3 * dx
     a = lattice_sphere(3.0e-3, dx, center=(-2.0e-3, 0.0, 0.0))
@@ -107,8 +162,8 @@ def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
     a = np.vstack([a, [[12.0e-3, 0.0, 0.0]], [[-6.5e-3, 0.0, 0.0]]])
     fa = np.append(fa, [np.nan, 2.0])
     fb = 3.0 - b[:, 0] / R
-    used = VolumeRenderer(lo, hi, resolution=41, device=device)
-    fresh = VolumeRenderer(lo, hi, resolution=41, device=device)
+    used = VolumeRenderer(lo, hi, resolution=41, device=device, precision=precision)
+    fresh = VolumeRenderer(lo, hi, resolution=41, device=device, precision=precision)
     used.splat(*arrays(a, fa), h)
     near = np.linalg.norm(used.node_positions() - [12.0e-3, 0.0, 0.0], axis=-1) < 2.0 * h * (1.0 - 1e-5)
     np.testing.assert_array_equal(np.isnan(used.sums.numpy()).any(axis=-1), near)
@@ -119,7 +174,9 @@ def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device):
     if wp.get_device(device).is_cpu:
         np.testing.assert_array_equal(got, want)
     else:  # float atomics add in any order on a GPU
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * np.abs(want).max())
+        K = 4.0 / 3.0 * np.pi * (2.0 * h / dx + np.sqrt(3.0) / 2.0) ** 3
+        tol = 1e-6 if precision == "f32" else 2.0 * (K * 2.0**-11 / (1.0 - K * 2.0**-11))
+        np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.abs(want).max())
         np.testing.assert_array_equal(got == 0.0, want == 0.0)
     assert used.value_range() == fresh.value_range()
     used.load_volume(np.full(used.shape, 7.0), coverage=np.full(used.shape, 1e-9))  # below DEN_EPS everywhere
@@ -357,9 +414,12 @@ def edge_counts(tri):
     return undirected, directed
 
 
-def test_isosurface_of_a_sphere_is_closed_accurate_and_outward(device, tmp_path):
+@pytest.mark.parametrize("precision", ["f32", "f16"])
+def test_isosurface_of_a_sphere_is_closed_accurate_and_outward(device, tmp_path, precision):
+    """(f16: the node values, loaded relative to their range, err by <= 2^-12 of it, 1e-3 R: far below the 2 %
+    the issue asks for.)"""
     c = np.array([1.0e-3, -0.5e-3, 0.7e-3])
-    r = distance_volume(25, center=c, device=device)
+    r = distance_volume(25, center=c, device=device, precision=precision)
     mesh = r.isosurface(0.0)
     tri = mesh.triangles
     undirected, directed = edge_counts(tri)
@@ -413,8 +473,11 @@ def test_free_surface_isosurface_of_splatted_particles_is_closed(device):
 
 
 # ---------------------------------------------------------------------------------------------------- slices
-def test_slice_shows_the_transfer_function_colours(device):
-    r = VolumeRenderer((-R, -R, -R), (R, R, R), resolution=21, device=device)
+@pytest.mark.parametrize("precision", ["f32", "f16"])
+def test_slice_shows_the_transfer_function_colours(device, precision):
+    """(f16: a loaded value errs by <= 2^-12 of the range, 0.06 of the 256 table entries: still within one
+    colour level.)"""
+    r = VolumeRenderer((-R, -R, -R), (R, R, R), resolution=21, device=device, precision=precision)
     x = r.node_positions()[..., 0]
     r.load_volume(x)
     tf = TransferFunction("viridis", -R, R, label="x [m]")
