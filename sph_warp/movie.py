@@ -63,6 +63,8 @@ class FrameSettings:
     cmap, opacity, extinction: the transfer function (see TransferFunction; None: the field's defaults).
     shading ("cell", "central", "none" or a bool), step [voxels], termination: the ray caster (see
         VolumeRenderer.render).
+    precision: the grid's sums, "f32" or "f16" (half the memory and the splat's and ray caster's memory
+        traffic; values to about 1e-3 of the field's range, see VolumeRenderer).
     bounds: 'follow' (each frame's particle box grown by `margin` times its size plus 2h), 'fixed' (frame
         0's box, grown the same way) or ((x, y, z), (x, y, z)) [m].
     background: RGB in [0, 1]. colorbar, timestamp: annotations.
@@ -80,6 +82,7 @@ class FrameSettings:
     shading: object = "cell"
     step: float = 0.5
     termination: float = 0.99
+    precision: str = "f32"
     bounds: object = "follow"
     margin: float = 0.15
     background: tuple = (0.08, 0.08, 0.1)
@@ -91,6 +94,8 @@ class FrameSettings:
         self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
+        if self.precision not in ("f32", "f16"):
+            raise ValueError(f"grid precision must be f32 or f16, got {self.precision!r}")
 
 
 def case_info(case=None, text=None):
@@ -189,7 +194,7 @@ class FieldRenderer:
         if res is None:
             longest = float(np.max((hi0 - lo0)[: self.dim]))
             res = int(min(max(math.ceil(longest / (0.5 * self.h)) + 1, 16), 512))
-        self.renderer = VolumeRenderer(box[0], box[1], res, self.device, self.dim)
+        self.renderer = VolumeRenderer(box[0], box[1], res, self.device, self.dim, s.precision)
         self.tf = TransferFunction("viridis", 0.0, 1.0, extinction=s.extinction)
         self.set_field(s.field)
         self.camera = self._camera(s.camera, np.asarray(x0, dtype=np.float64))

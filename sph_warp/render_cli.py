@@ -36,11 +36,14 @@ def _add_view_arguments(p):
                    help="gradient shading: cell (the trilinear cell's own gradient, no extra memory reads; "
                         "default), central (central differences: smoother highlights, slower), none")
     p.add_argument("--no-shading", action="store_true", help="no gradient shading (same as --shading none)")
+    p.add_argument("--grid-precision", default="f32", choices=("f32", "f16"),
+                   help="precision of the render grid's sums: f32 (default) or f16 (half the memory and memory "
+                        "traffic; values to about 1e-3 of the colour range)")
 
 
 def add_run_arguments(run_parser):
     """Add --movie, --field, --every, --camera, --resolution, --image-size, --range, --bounds, --shading,
-    --no-shading, --fps to the `run` sub-parser."""
+    --no-shading, --grid-precision, --fps to the `run` sub-parser."""
     g = run_parser.add_argument_group("movie (renders while the simulation runs; needs opencv-python-headless)")
     g.add_argument("--movie", default=None, metavar="PATH", help="write an mp4 of the rendered field")
     g.add_argument("--every", type=int, default=None, metavar="K",
@@ -123,7 +126,7 @@ def _settings(args):
     w, h = parse_size(args.image_size)
     return dict(resolution=res, width=w, height=h, camera=parse_camera(args.camera),
                 vrange=parse_range(args.range), bounds=parse_bounds(args.bounds),
-                shading="none" if args.no_shading else args.shading)
+                shading="none" if args.no_shading else args.shading, precision=args.grid_precision)
 
 
 def make_observers(args, sim):
