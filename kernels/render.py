@@ -15,8 +15,9 @@ is never divided on the grid: every reader (ray caster, slices, isosurfaces) int
 trilinearly and takes the ratio f = S0 / S1 at the sample point. At a node this is exactly the
 Shepard-normalised SPH interpolation; between nodes it is a convex combination of particle values (the
 trilinear weights and the kernel weights are all >= 0), so an interpolated value never leaves the range of
-the particle values that reach the cell. That property makes the empty-space skipping below exact, and it
-removes the normalisation pass over the whole grid.
+the particle values that reach the cell. That property makes the empty-space skipping below exact (in float32;
+in float16 up to the rounding of the sums, see Precision), and it removes the normalisation pass over the whole
+grid.
 
 Precision. The sums are float32 (8 bytes a node), or float16 (4 bytes: half the memset, half the bytes each
 atomic moves and the ray caster reads). A float16 grid encodes the values relative to their bounds
@@ -29,15 +30,15 @@ uses the particles' exact values, is exact up to that rounding.
 
 The splat: a sorted scatter
 ---------------------------
-An exact SPH sum at every node costs N (4 pi / 3) (2h / dx)^3 particle-node pairs whichever side loops; the
-choice is about what each pair costs. We scatter: one thread per particle adds (V f W, V W) to every node
-inside its support sphere (each x-row's node range comes from the sphere, so no candidate node is wasted; the
-innermost loop runs along x, the contiguous axis), two neighbouring nodes per 16-byte atomic add where the
-alignment allows (one 8-byte add otherwise). The particles are first sorted by sort cell (BRICK^3 nodes, the
-macro cells' size; z slowest) with a counting sort (`bin_particles` counts and ranks them, `place_particles`
-writes their grid coordinates, volume and value in cell order), so that the threads of a warp are neighbours
-in space and their atomics land in the same cache lines; the sorted particles of each cell also give the
-macro cells' value ranges without atomics (`macro_ranges`, below).
+An exact SPH sum at every node costs N (4 pi / 3) (2h / dx)^3 particle-node pairs whichever side loops; the choice
+is about what each pair costs. We scatter: one thread per particle adds (V f W, V W) to every node inside its
+support sphere (each x-row's node range comes from the sphere, so no candidate node is wasted; the innermost loop
+runs along x, the contiguous axis), G aligned neighbouring nodes per 16-byte atomic add where two or more of them
+are in range (G = 2 in float32, 4 in float16; one node's add otherwise). The particles are first sorted by sort
+cell (BRICK^3 nodes, the macro cells' size; z slowest) with a counting sort (`bin_particles` counts and ranks
+them, `place_particles` writes their grid coordinates, volume and value in cell order), so that the threads of a
+warp are neighbours in space and their atomics land in the same cache lines; the sorted particles of each cell
+also give the macro cells' value ranges without atomics (`macro_ranges`, below).
 
 On a GPU the memset that clears the grid runs on a second stream while the particles are sorted (both are
 memory traffic the other does not wait for); the scatter waits for both. Measured on an H200 at 512^3 (h = dx):
@@ -80,7 +81,8 @@ import warp as wp
 
 from .smoothing import SUPPORT_FACTOR, make_smoothing
 
-__all__ = ["BRICK", "DEN_EPS", "BIG", "make_splat_kernels", "make_grid_kernels", "make_raycast_kernel"]
+__all__ = ["BRICK", "DEN_EPS", "BIG", "FLT_MAX", "GRID_NODES", "make_splat_kernels", "make_grid_kernels",
+           "make_raycast_kernel"]
 
 BRICK = 4
 """Cells per macro-cell edge (empty-space skipping)."""
@@ -90,6 +92,9 @@ DEN_EPS = 1.0e-6
 
 BIG = 1.0e30
 """Initial value of the macro-cell minima (and minus that of the maxima)."""
+
+FLT_MAX = 3.4028234663852886e38
+"""The largest float32 (the initial minimum of the float16 grid's value bounds)."""
 
 
 # ---------------------------------------------------------------------------------------------------- sampling
@@ -210,7 +215,8 @@ def _make_sampling(module, node=wp.vec2f):
     @wp.func(module=module)
     def classify(tf: wp.array(dtype=wp.vec4), v: float, vmin: float, inv_range: float):
         """Transfer function at value v: (r, g, b, opacity) by linear interpolation of the table, and
-        d(opacity)/dv [1/value unit] (zero outside [vmin, vmax], where the table is clamped)."""
+        d(opacity)/dv [1/unit of v] (zero outside [vmin, vmax], where the table is clamped). v, vmin and
+        inv_range may be in the grid's encoding (the ray caster passes S0/S1 with a transformed range)."""
         T = tf.shape[0]
         u = (v - vmin) * inv_range
         x = wp.clamp(u, 0.0, 1.0) * float(T - 1)
@@ -230,16 +236,21 @@ def _make_sampling(module, node=wp.vec2f):
     @wp.func(module=module)
     def decoding(bounds: wp.array(dtype=wp.float32)):
         """(f0, scale) of the grid's value encoding (see "The grid"): a field value is f0 + scale S0/S1. From
-        the bounds [lo, hi] of the values: (lo, hi - lo); (0, 1) when lo > hi (no value) and scale 1 when
-        hi = lo. A float32 grid holds the bounds (0, 1), so S0/S1 is the value itself."""
+        the bounds [lo, hi] of the values: (lo, hi - lo); (0, 1) when lo > hi (no value), scale 1 when hi = lo,
+        (0, max(|lo|, |hi|)) when hi - lo overflows. A float32 grid holds the bounds (0, 1), so S0/S1 is the
+        value itself. (sph_warp.render mirrors this on the host for loaded volumes.)"""
         lo = bounds[0]
         hi = bounds[1]
         f0 = float(0.0)
         scale = float(1.0)
         if lo <= hi:
-            f0 = lo
-            if hi > lo:
-                scale = hi - lo
+            d = hi - lo
+            if wp.isfinite(d):
+                f0 = lo
+                if d > 0.0:
+                    scale = d
+            else:  # a range wider than float32: values relative to 0, in [-1, 1]
+                scale = wp.max(wp.abs(lo), wp.abs(hi))
         return f0, scale
 
     return SimpleNamespace(axis_cell=axis_cell, at=at, corners=corners, sample=sample, sample_grad=sample_grad,
@@ -360,7 +371,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
     - bin_particles(x, ...) -> sort cell (BRICK^3 nodes) of each particle, its rank in the cell, the counts
     - place_particles(...) -> (grid coordinates, V) and f of the particles in sort-cell order
     - macro_ranges(...) -> per macro cell the min/max of the values of the particles within r cells
-    - value_bounds(f, n) -> min/max of the finite values (the float16 grid's encoding)
+    - value_bounds(pf, ...) -> min/max of the sorted particles' finite values (the float16 grid's encoding)
     - scatter(...) -> atomically add (V f W, V W) of every particle to the nodes within 2h (see module doc)
     """
     vec3 = wp.types.vector(3, dtype=real)
@@ -514,15 +525,25 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
         mx[c, b, a] = hi_v
 
     @wp.kernel(module=module)
-    def value_bounds(f: wp.array(dtype=real), n: int, stride: int, out: wp.array(dtype=wp.float32)):
-        """out[0] = min, out[1] = max of the finite values among the first n (float32; out preset to BIG,
-        -BIG): each of the `stride` threads strides over the array (coalesced), then one atomic pair."""
+    def value_bounds(
+        pf: wp.array(dtype=real),
+        starts: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        stride: int,
+        # outputs
+        out: wp.array(dtype=wp.float32),
+    ):
+        """out[0] = min, out[1] = max of the finite values of the sorted particles (those the scatter adds;
+        float32; out preset to FLT_MAX, -FLT_MAX): each of the `stride` threads strides over them (coalesced),
+        then one atomic pair."""
         t = wp.tid()
-        lo_v = float(BIG)
-        hi_v = float(-BIG)
+        last = starts.shape[0] - 1
+        n = starts[last] + counts[last]
+        lo_v = float(FLT_MAX)
+        hi_v = float(-FLT_MAX)
         i = t
         while i < n:
-            v = wp.float32(f[i])
+            v = wp.float32(pf[i])
             if wp.isfinite(v):
                 lo_v = wp.min(lo_v, v)
                 hi_v = wp.max(hi_v, v)
@@ -532,7 +553,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
 
     @wp.func(module=module)
     def add_group(sums: wp.array3d(dtype=node), k: int, j: int, i: int, s0: wp.vec4f, w: wp.vec4f):
-        """GROUP neighbouring nodes from node i (aligned) in one 16-byte atomic add (lanes past GROUP unused)."""
+        """G neighbouring nodes from node i (aligned) in one 16-byte atomic add (lanes past G unused)."""
         if wp.static(half):
             add_four_pairs_h(sums, k, j, i, s0, w)
         else:
@@ -606,6 +627,8 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
                                 for l in range(G):
                                     q = gs + l
                                     if q >= i and q <= ge:
+                                        # (as the single-node path below: a node's weight does not depend on
+                                        # G, so float16 and float32 grids see the same float32 weights)
                                         ddx = (real(q) - gv[0]) * dx
                                         # seed 001 eq (9): numerator V f W and Shepard denominator V W
                                         w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)

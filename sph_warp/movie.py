@@ -64,7 +64,7 @@ class FrameSettings:
     shading ("cell", "central", "none" or a bool), step [voxels], termination: the ray caster (see
         VolumeRenderer.render).
     precision: the grid's sums, "f32" or "f16" (half the memory and the splat's and ray caster's memory
-        traffic; values to about 1e-3 of the field's range, see VolumeRenderer).
+        traffic; values to a few 1e-3 of the range of the field's values, see VolumeRenderer).
     bounds: 'follow' (each frame's particle box grown by `margin` times its size plus 2h), 'fixed' (frame
         0's box, grown the same way) or ((x, y, z), (x, y, z)) [m].
     background: RGB in [0, 1]. colorbar, timestamp: annotations.

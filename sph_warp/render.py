@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import warp as wp
 
-from .kernels.render import BIG, BRICK, GRID_NODES, make_grid_kernels, make_raycast_kernel, make_splat_kernels
+from .kernels.render import BIG, BRICK, FLT_MAX, GRID_NODES, make_grid_kernels, make_raycast_kernel, make_splat_kernels
 from .kernels.smoothing import KERNELS, SUPPORT_FACTOR
 from .kernels import forward_module
 
@@ -383,6 +383,18 @@ def _raycast_kernel(shading, skip_empty, precision="f32"):
     return _CACHE[key]
 
 
+def _decoding(lo, hi):
+    """(f0, scale) of the grid encoding for float32 bounds lo, hi, as the device's `decoding` computes them."""
+    lo, hi = np.float32(lo), np.float32(hi)
+    if not lo <= hi:
+        return 0.0, 1.0
+    with np.errstate(over="ignore"):
+        d = np.float32(hi - lo)
+    if not np.isfinite(d):
+        return 0.0, float(max(abs(lo), abs(hi)))
+    return float(lo), float(d) if d > 0.0 else 1.0
+
+
 def _scalar_type(arr):
     """Scalar type of a Warp array of scalars or vectors."""
     return getattr(arr.dtype, "_wp_scalar_type_", arr.dtype)
@@ -467,12 +479,15 @@ class VolumeRenderer:
         device: Warp device (default: Warp's default device).
         dim: 3, or 2 for plane runs (one layer of nodes at z = 0; slices only).
         precision: "f32" (default) or "f16", the grid's sums. f16 halves the memory (4 bytes a node) and with it
-            the splat's and the ray caster's memory traffic; it stores the values relative to their range, so a
-            value carries an error up to about 2 K 2^-11 of the range at a node that K particles reach (f32:
-            2 K 2^-24 of the largest value). Meant for live views and movies; keep f32 for numbers.
+            the splat's and the ray caster's memory traffic; it stores the values relative to the range of the
+            values splatted (not the colour range: an outlier costs everyone resolution), so a value carries an
+            error of at most about 2 K 2^-11 of that range at a node that K particles reach (f32: 2 K 2^-24 of
+            the largest value); measured, a few 2^-11 (2.3e-3 of the range at K = 78 in the tests). Meant for
+            live views and movies; keep f32 for numbers.
 
-    The grid holds (S0, S1) = (sum V f W, sum V W) per node (see sph_warp.kernels.render); memory 8 bytes per
-    node in f32 (1 GiB at 512^3), 4 in f16.
+    The grid holds (S0, S1) = (sum V f W, sum V W) per node (see sph_warp.kernels.render; f16 stores
+    sum V W (f - f0) / scale, f0 and scale from the values' bounds); memory 8 bytes per node in f32 (1 GiB at
+    512^3), 4 in f16. (S1 is about 1 inside a body when V = m / rho; in f16 it must stay below 65504.)
     """
 
     def __init__(self, lo, hi, resolution=128, device=None, dim=3, precision="f32"):
@@ -495,7 +510,7 @@ class VolumeRenderer:
         # the value bounds of the grid's encoding (f = f0 + scale S0/S1, see sph_warp.kernels.render): (0, 1) for
         # f32, so that S0/S1 is the value; an f16 splat computes them on the device
         self.bounds = wp.array([0.0, 1.0], dtype=wp.float32, device=self.device)
-        self._bounds_reset = wp.array([BIG, -BIG], dtype=wp.float32, device=self.device)
+        self._bounds_reset = wp.array([FLT_MAX, -FLT_MAX], dtype=wp.float32, device=self.device)
         self.set_bounds(lo, hi)
 
     # ------------------------------------------------------------------ geometry
@@ -597,10 +612,10 @@ class VolumeRenderer:
         cleared = self._clear_grid()
         try:
             pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, nbins, counts, starts)
-            if self.precision == "f16":  # the encoding's bounds: those of the (finite) values
+            if self.precision == "f16":  # the encoding's bounds: those of the sorted particles' finite values
                 wp.copy(self.bounds, self._bounds_reset)
                 threads = min(n, 4096)
-                wp.launch(k.value_bounds, dim=threads, inputs=[values, n, threads], outputs=[self.bounds],
+                wp.launch(k.value_bounds, dim=threads, inputs=[pf, starts, counts, threads], outputs=[self.bounds],
                           device=self.device)
         finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
             if cleared is not None:
@@ -682,10 +697,10 @@ class VolumeRenderer:
             raise ValueError(f"volume arrays must have shape {self.shape} (nz, ny, nx)")
         f0, scale = 0.0, 1.0
         if self.precision == "f16":  # encode relative to the range of the values shown (see the class doc)
-            shown = values[(cov > 0.0) & np.isfinite(values)]
-            lo_v, hi_v = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
-            f0, scale = lo_v, (hi_v - lo_v if hi_v > lo_v else 1.0)
-            self.bounds.assign(np.array([f0, f0 + scale], dtype=np.float32))
+            shown = values[(cov > 0.0) & np.isfinite(values)].astype(np.float32)
+            bounds = np.array([shown.min(), shown.max()] if shown.size else [FLT_MAX, -FLT_MAX], dtype=np.float32)
+            f0, scale = _decoding(*bounds)
+            self.bounds.assign(bounds)
         s = np.stack([(values - f0) / scale * cov, cov], axis=-1)
         self.sums.assign(wp.array(s.astype(np.float16 if self.precision == "f16" else np.float32),
                                   dtype=GRID_NODES[self.precision], device=self.device))
@@ -781,8 +796,8 @@ class VolumeRenderer:
             kernel,
             dim=tiles * 32,
             inputs=[self.sums, self.bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx),
-                    table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd, right,
-                    up, width, height, float(step * self.dx), float(termination), wp.vec3(*map(float, background)),
+                    table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd,
+                    right, up, width, height, float(step * self.dx), float(termination), wp.vec3(*map(float, background)),
                     wp.vec4(*map(float, light))],
             outputs=[out],
             device=self.device,

@@ -38,7 +38,7 @@ def _add_view_arguments(p):
     p.add_argument("--no-shading", action="store_true", help="no gradient shading (same as --shading none)")
     p.add_argument("--grid-precision", default="f32", choices=("f32", "f16"),
                    help="precision of the render grid's sums: f32 (default) or f16 (half the memory and memory "
-                        "traffic; values to about 1e-3 of the colour range)")
+                        "traffic; values to a few 1e-3 of the range of the field's values)")
 
 
 def add_run_arguments(run_parser):

@@ -91,11 +91,11 @@ def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
     each sum rounded to float16 (unit roundoff u = 2^-11) at every one of its K atomic adds. For K non-negative
     terms rounded to nearest in any order, |error| <= gamma_K S + a with gamma_K = K u / (1 - K u) (plus each
     term's float32 rounding, 6 ulps) and a = K 2^-25 (half the spacing of float16's subnormals, below 2^-14,
-    where the rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by
-    <= 2 (gamma S1 + a) / ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding.
-    K is counted node by node (the particles within 2h). A node one particle reaches holds its float32 weight rounded once to float16, bit for bit; a
-    constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that plain float16 sums of
-    f V W could not resolve."""
+    where the rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by <= 2 (gamma S1
+    + a) / ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding. K is counted node by
+    node (the particles within 2h). A node one particle reaches holds its float32 weight rounded once to float16,
+    bit for bit; a constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that plain
+    float16 sums of f V W could not resolve."""
     dx = 1.0e-3
     h = 1.3 * dx
     p = lattice_sphere(4.0e-3, dx, center=(0.2e-3, -0.1e-3, 0.3e-3))
@@ -138,13 +138,46 @@ def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
     assert np.all(v[r16.coverage().reshape(-1) > 1e-6] == np.float32(3.5e7))
 
 
+def test_f16_grid_of_isolated_particles_is_each_weight_rounded_once(device):
+    """Particles farther than 4h apart (jittered, so their support rows start at every alignment of the 4-node
+    groups): every node gets one particle's weight or nothing, so its f16 S1 is the f32 grid's S1 rounded to
+    float16, bit for bit (a lost, doubled or misplaced lane of a 16-byte add would show), and its value errs by
+    at most two float16 roundings of S0'/S1 <= 1 (2^-10 (1 + 2^-10)) of the range, where S1 is a normal float16
+    (>= 2^-14), plus the float32 decoding."""
+    h = 1.0e-3
+    rng = np.random.default_rng(3)
+    g = np.arange(4) * 5.0 * h
+    p = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    p = p + rng.uniform(-0.4 * h, 0.4 * h, p.shape)  # neighbours stay >= 4.2 h apart
+    f = 2.0e5 + 1.0e5 * rng.standard_normal(len(p))
+    args = (wp.array(p.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(f.astype(np.float32), dtype=wp.float32, device=device),
+            wp.full(len(p), 0.9 * h**3, dtype=wp.float32, device=device), h)
+    r16 = VolumeRenderer.around(p, h=h, resolution=47, device=device, precision="f16")
+    r32 = VolumeRenderer.around(p, h=h, resolution=47, device=device)
+    assert 2.0 < h / r16.dx < 3.0  # rows of up to ~10 nodes
+    r16.splat(*args)
+    r32.splat(*args)
+    nodes = r16.node_positions().reshape(-1, 3)
+    near = np.linalg.norm(nodes[:, None, :] - p[None, :, :], axis=-1) < 2.0 * h
+    assert near.sum(axis=1).max() == 1
+    s16, s32 = r16.sums.numpy().reshape(-1, 2), r32.sums.numpy().reshape(-1, 2)
+    np.testing.assert_array_equal(s16[:, 1], s32[:, 1].astype(np.float16))
+    normal = s32[:, 1] >= 2.0**-14
+    assert normal.sum() > 5000
+    f0, f1 = (float(b) for b in r16.bounds.numpy())
+    fj = f.astype(np.float32)[near.argmax(axis=1)]
+    err = np.abs(r16.values().reshape(-1) - fj)[normal]
+    assert err.max() <= 2.0**-10 * (1.0 + 2.0**-10) * (f1 - f0) + 4.0 * 2.0**-24 * (abs(f0) + (f1 - f0))
+
+
 @pytest.mark.parametrize("precision", ["f32", "f16"])
 def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device, precision):
     """Splatting body A (with a non-finite value and a particle outside the box), then body B, leaves the grid
     of a fresh renderer that splatted B only; so does a splat after a loaded volume. The non-finite value
     reaches exactly the nodes within its particle's support. (On a GPU the atomics add in another order: f32
-    sums agree to 1e-6 of the largest, f16 ones to twice the bound of test_f16_grid_holds_the_sums..., with K
-    the lattice points within 2h of a node.)"""
+    sums agree to 1e-6 of the largest, f16 ones node by node to twice the bound of
+    test_f16_grid_holds_the_sums..., K being the particles within 2h of the node.)"""
     dx = 1.0e-3
     h = 1.3 * dx
     a = lattice_sphere(3.0e-3, dx, center=(-2.0e-3, 0.0, 0.0))
@@ -173,10 +206,13 @@ def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device, preci
     assert np.count_nonzero(want[..., 1]) > 1000 and np.count_nonzero(want[..., 1] == 0.0) > 1000
     if wp.get_device(device).is_cpu:
         np.testing.assert_array_equal(got, want)
-    else:  # float atomics add in any order on a GPU
-        K = 4.0 / 3.0 * np.pi * (2.0 * h / dx + np.sqrt(3.0) / 2.0) ** 3
-        tol = 1e-6 if precision == "f32" else 2.0 * (K * 2.0**-11 / (1.0 - K * 2.0**-11))
-        np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.abs(want).max())
+    elif precision == "f32":  # float atomics add in any order on a GPU
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * np.abs(want).max())
+        np.testing.assert_array_equal(got == 0.0, want == 0.0)
+    else:  # two orders of K float16 adds each: within twice the bound of test_f16_grid_holds_the_sums...
+        K = (np.linalg.norm(used.node_positions()[..., None, :] - b, axis=-1) < 2.0 * h).sum(axis=-1)[..., None]
+        gamma = K * 2.0**-11 / (1.0 - K * 2.0**-11) + 6.0 * 2.0**-24
+        assert np.all(np.abs(got.astype(np.float64) - want) <= 2.0 * (gamma * np.abs(want) + K * 2.0**-25))
         np.testing.assert_array_equal(got == 0.0, want == 0.0)
     assert used.value_range() == fresh.value_range()
     used.load_volume(np.full(used.shape, 7.0), coverage=np.full(used.shape, 1e-9))  # below DEN_EPS everywhere
