@@ -995,7 +995,10 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
                 A = A + wgt
         return col, A
 
-    @wp.kernel(module=module)
+    # At most 128 registers a thread (two 256-thread blocks an SM) for the variants that fit in them: the float16
+    # grid's cell-shaded variant otherwise takes 136 and runs one block an SM (measured 1.45x slower on an H200).
+    # The central-difference variants (~190 registers) keep what the compiler picks.
+    @wp.kernel(module=module, cuda_max_registers=None if central else 128)
     def raycast(
         sums: wp.array3d(dtype=node),
         bounds: wp.array(dtype=wp.float32),
