@@ -3,10 +3,11 @@
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
 # Still to measure (open issue 4, and reruns), in the order a short lease should take them:
-#   render                 (RENDER_ARGS="--grid-precision f32 f16": the float16 grid against the float32 one and the
-#                           naive baseline; T_RENDER=300)
-#   tests                  (PYTEST_ARGS="tests/test_render.py tests/test_dynamics.py": the float16 grid, the splat's
-#                           review fixes of commit a7c88a9 and sph_form have not run on CUDA; ~60 s)
+#   render                 (RENDER_ARGS="--grid-precision f32 f16 --grids 512 --no-sim": the float16 grid's shaded cast
+#                           after the register cap of commit 2c8d16c (143 FPS before it, 211 for float32); its splat
+#                           was 0.85 ms on an H200 (docs/gpu_runs/2026-12-16_s7); T_RENDER=150)
+#   tests                  (PYTEST_ARGS="tests/test_dynamics.py": sph_form has not run on CUDA; test_render ran in
+#                           session 7; ~60 s)
 #   head                   (HEAD_ARGS="--cases simple --levels 0" with sph_form = "volume" needs a case edit, not
 #                           --append: it is a [simulation] key)
 set -u
