@@ -24,8 +24,10 @@ atomic moves and the ray caster reads). A float16 grid encodes the values relati
 [f0, f0 + scale] (the min/max of the finite particle values, `bounds` on the device): S0 = sum V W (f - f0) /
 scale lies in [0, S1], so neither overflows nor loses the field to its offset, and a reader's value is
 f0 + scale S0/S1 (`decoding`; a float32 grid holds the bounds (0, 1)). Each float16 atomic add rounds the sum
-to 11 bits: a value carries an error of up to 2 K 2^-11 of the range at a node that K particles reach (the
-worst case; rounding errors of random sign give a few 2^-11 in practice), and empty-space skipping, which
+to 11 bits, and below 2^-14 (float16's subnormals) in absolute steps of 2^-25: at a node that K particles reach,
+with coverage S1, a value errs by at most 2 (g S1 + K 2^-25) / ((1 - g) S1 - K 2^-25) of the range, g = K 2^-11
+/ (1 - K 2^-11) (the worst case; random rounding gives a few 2^-11). So a float16 grid counts S1 <= 2^-14 as
+empty (DEN_EPS_F16; float32: DEN_EPS), which keeps that bound below about 4 K 2^-11. Empty-space skipping, which
 uses the particles' exact values, is exact up to that rounding.
 
 The splat: a sorted scatter
@@ -69,7 +71,8 @@ that cell m' reads only if |m' - m| <= r), so that each macro cell holds a conse
 that trilinear sampling inside it can return, and max < min marks a cell no particle reaches. `visibility` turns
 this into a flag per macro cell for one transfer function (max opacity over the table entries in [min, max], from a
 precomputed range-max table), and the ray caster steps over flagged-off cells with a 3D DDA. Because a skipped cell
-would have contributed exactly zero opacity, skipping does not change the image. Early ray termination stops a ray
+would have contributed exactly zero opacity, skipping does not change the image (a float16 grid: up to the
+rounding of its sums). Early ray termination stops a ray
 once its opacity reaches `termination`: what it would still have added is at most 1 - termination in every channel.
 
 This file imports nothing but Warp and the standard library.
@@ -81,14 +84,23 @@ import warp as wp
 
 from .smoothing import SUPPORT_FACTOR, make_smoothing
 
-__all__ = ["BRICK", "DEN_EPS", "BIG", "FLT_MAX", "GRID_NODES", "make_splat_kernels", "make_grid_kernels",
-           "make_raycast_kernel"]
+__all__ = ["BRICK", "DEN_EPS", "DEN_EPS_F16", "den_eps", "BIG", "FLT_MAX", "GRID_NODES", "make_splat_kernels",
+           "make_grid_kernels", "make_raycast_kernel"]
 
 BRICK = 4
 """Cells per macro-cell edge (empty-space skipping)."""
 
 DEN_EPS = 1.0e-6
 """Coverage S1 below which a sample counts as empty (no particle within reach)."""
+
+DEN_EPS_F16 = 2.0**-14
+"""The same for a float16 grid: its smallest normal number. Below it float16 rounds in absolute steps of 2^-25,
+so S0/S1 would carry errors of K 2^-25 / S1 (several per cent of the range at the edge of the support)."""
+
+
+def den_eps(node):
+    """Coverage threshold of a grid of `node` sums (DEN_EPS or DEN_EPS_F16)."""
+    return DEN_EPS_F16 if node == wp.vec2h else DEN_EPS
 
 BIG = 1.0e30
 """Initial value of the macro-cell minima (and minus that of the maxima)."""
@@ -655,6 +667,7 @@ def make_grid_kernels(module, node=wp.vec2f):
     and mesh fix-ups. Values come out in the field's units (decoded with the grid's bounds)."""
     f = _make_sampling(module, node)
     B = BRICK
+    EPS = den_eps(node)
 
     @wp.kernel(module=module)
     def macro_from_nodes(
@@ -665,7 +678,7 @@ def make_grid_kernels(module, node=wp.vec2f):
         mn: wp.array3d(dtype=wp.float32),
         mx: wp.array3d(dtype=wp.float32),
     ):
-        """Exact min/max of the node values (S1 > DEN_EPS) that each macro cell's samples read."""
+        """Exact min/max of the node values (S1 > EPS, the grid's den_eps) that each macro cell's samples read."""
         c, b, a = wp.tid()
         f0, scale = f.decoding(bounds)
         lo_v = float(BIG)
@@ -674,7 +687,7 @@ def make_grid_kernels(module, node=wp.vec2f):
             for jj in range(b * B, wp.min(b * B + B, dims[1] - 1) + 1):
                 for ii in range(a * B, wp.min(a * B + B, dims[0] - 1) + 1):
                     s = f.at(sums, kk, jj, ii)
-                    if s[1] > DEN_EPS:
+                    if s[1] > EPS:
                         v = f0 + scale * (s[0] / s[1])
                         lo_v = wp.min(lo_v, v)
                         hi_v = wp.max(hi_v, v)
@@ -792,7 +805,7 @@ def make_grid_kernels(module, node=wp.vec2f):
         if inside:
             f0, scale = f.decoding(bounds)
             s = f.sample(sums, g, dims)
-            if s[1] > DEN_EPS:
+            if s[1] > EPS:
                 # the transfer function's range in the grid's encoding: (f - vmin) / range = (S0/S1 - vmin') / range'
                 c, dop = f.classify(tf, s[0] / s[1], (vmin - f0) / scale, inv_range * scale)
                 cov = wp.min(s[1], 1.0)
@@ -805,12 +818,12 @@ def make_grid_kernels(module, node=wp.vec2f):
     @wp.kernel(module=module)
     def node_values(sums: wp.array3d(dtype=node), bounds: wp.array(dtype=wp.float32), fill: float,
                     out: wp.array3d(dtype=float)):
-        """Shepard-normalised value f0 + scale S0/S1 at every node (`fill` where S1 <= DEN_EPS)."""
+        """Shepard-normalised value f0 + scale S0/S1 at every node (`fill` where S1 <= EPS)."""
         k, j, i = wp.tid()
         f0, scale = f.decoding(bounds)
         s = f.at(sums, k, j, i)
         v = fill
-        if s[1] > DEN_EPS:
+        if s[1] > EPS:
             v = f0 + scale * (s[0] / s[1])
         out[k, j, i] = v
 
@@ -836,7 +849,7 @@ def make_grid_kernels(module, node=wp.vec2f):
         else:
             f0, scale = f.decoding(bounds)
             v = float(-1.0)
-            if s[1] > DEN_EPS:
+            if s[1] > EPS:
                 v = sign * (f0 + scale * (s[0] / s[1]) - level) * inv_scale
             if clip != 0:
                 v = wp.min(v, s[1] - 0.5)
@@ -921,6 +934,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         raise ValueError(f"shading must be 'none', 'cell' or 'central', got {shading!r}")
     f = _make_sampling(module, node)
     B = BRICK
+    EPS = den_eps(node)
     lit = shading != "none"
     central = shading == "central"
 
@@ -966,7 +980,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         else:
             s = f.sample(sums, g, dims)
         den = s[1]
-        if den > DEN_EPS:
+        if den > EPS:
             v = s[0] / den
             c, dop = f.classify(tf, v, vmin, inv_range)
             cov = wp.min(den, 1.0)
@@ -996,7 +1010,8 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         return col, A
 
     # At most 128 registers a thread (two 256-thread blocks an SM) for the variants that fit in them: the float16
-    # grid's cell-shaded variant otherwise takes 136 and runs one block an SM (measured 1.45x slower on an H200).
+    # grid's cell-shaded variant otherwise takes 136 and runs one block an SM (measured 1.45-1.49x slower than the
+    # float32 one on an H200; docs/gpu_runs/2026-12-16_s7/registers.txt).
     # The central-difference variants (~190 registers) keep what the compiler picks.
     @wp.kernel(module=module, cuda_max_registers=None if central else 128)
     def raycast(

@@ -481,9 +481,11 @@ class VolumeRenderer:
         precision: "f32" (default) or "f16", the grid's sums. f16 halves the memory (4 bytes a node) and with it
             the splat's and the ray caster's memory traffic; it stores the values relative to the range of the
             values splatted (not the colour range: an outlier costs everyone resolution), so a value carries an
-            error of at most about 2 K 2^-11 of that range at a node that K particles reach (f32: 2 K 2^-24 of
-            the largest value); measured, a few 2^-11 (2.3e-3 of the range at K = 78 in the tests). Meant for
-            live views and movies; keep f32 for numbers.
+            error of at most about 2 K 2^-11 of that range inside a body at a node that K particles reach, 4 K
+            2^-11 at its edge (coverage S1 <= 2^-14 counts as empty; f32: 2 K 2^-24 of the largest value);
+            measured, a few 2^-11 (at most 2.3e-3 of the range in the tests, K up to 78). It splats faster (on an
+            H200 0.85 ms against 1.21 ms for 10^6 particles on 512^3); see BENCHMARKS.md for the ray cast and the
+            images' differences. Keep f32 for numbers.
 
     The grid holds (S0, S1) = (sum V f W, sum V W) per node (see sph_warp.kernels.render; f16 stores
     sum V W (f - f0) / scale, f0 and scale from the values' bounds); memory 8 bytes per node in f32 (1 GiB at
@@ -508,8 +510,8 @@ class VolumeRenderer:
         self._scratch = {}
         self._side = None  # the side stream of the splat's memset (GPU)
         # the value bounds of the grid's encoding (f = f0 + scale S0/S1, see sph_warp.kernels.render): (0, 1) for
-        # f32, so that S0/S1 is the value; an f16 splat computes them on the device
-        self.bounds = wp.array([0.0, 1.0], dtype=wp.float32, device=self.device)
+        # f32, so that S0/S1 is the value; an f16 splat computes them on the device (float32 [lo, hi])
+        self.encoding_bounds = wp.array([0.0, 1.0], dtype=wp.float32, device=self.device)
         self._bounds_reset = wp.array([FLT_MAX, -FLT_MAX], dtype=wp.float32, device=self.device)
         self.set_bounds(lo, hi)
 
@@ -613,15 +615,15 @@ class VolumeRenderer:
         try:
             pg, pf = self._sort_and_range(k, x, values, volume, h, n, real, nbins, counts, starts)
             if self.precision == "f16":  # the encoding's bounds: those of the sorted particles' finite values
-                wp.copy(self.bounds, self._bounds_reset)
+                wp.copy(self.encoding_bounds, self._bounds_reset)
                 threads = min(n, 4096)
-                wp.launch(k.value_bounds, dim=threads, inputs=[pf, starts, counts, threads], outputs=[self.bounds],
+                wp.launch(k.value_bounds, dim=threads, inputs=[pf, starts, counts, threads], outputs=[self.encoding_bounds],
                           device=self.device)
         finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
             if cleared is not None:
                 wp.get_stream(self.device).wait_event(cleared)
         dims, _ = self._args()
-        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h), self.bounds],
+        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h), self.encoding_bounds],
                   outputs=[self.sums], device=self.device)
         self._version += 1
 
@@ -697,16 +699,17 @@ class VolumeRenderer:
             raise ValueError(f"volume arrays must have shape {self.shape} (nz, ny, nx)")
         f0, scale = 0.0, 1.0
         if self.precision == "f16":  # encode relative to the range of the values shown (see the class doc)
-            shown = values[(cov > 0.0) & np.isfinite(values)].astype(np.float32)
+            shown = values[cov > 0.0].astype(np.float32)
+            shown = shown[np.isfinite(shown)]  # (after the cast: a float64 beyond float32's range is not a bound)
             bounds = np.array([shown.min(), shown.max()] if shown.size else [FLT_MAX, -FLT_MAX], dtype=np.float32)
             f0, scale = _decoding(*bounds)
-            self.bounds.assign(bounds)
+            self.encoding_bounds.assign(bounds)
         s = np.stack([(values - f0) / scale * cov, cov], axis=-1)
         self.sums.assign(wp.array(s.astype(np.float16 if self.precision == "f16" else np.float32),
                                   dtype=GRID_NODES[self.precision], device=self.device))
         g = _grid_kernels(self.precision)
         dims, _ = self._args()
-        wp.launch(g.macro_from_nodes, dim=self.macro_min.shape, inputs=[self.sums, self.bounds, dims],
+        wp.launch(g.macro_from_nodes, dim=self.macro_min.shape, inputs=[self.sums, self.encoding_bounds, dims],
                   outputs=[self.macro_min, self.macro_max], device=self.device)
         self._version += 1
 
@@ -715,7 +718,7 @@ class VolumeRenderer:
         """(nz, ny, nx) Shepard-normalised node values on the host (`fill` where no particle reaches)."""
         out = wp.empty(self.shape, dtype=float, device=self.device)
         wp.launch(_grid_kernels(self.precision).node_values, dim=self.shape,
-                  inputs=[self.sums, self.bounds, float(fill)], outputs=[out],
+                  inputs=[self.sums, self.encoding_bounds, float(fill)], outputs=[out],
                   device=self.device)
         return out.numpy()
 
@@ -795,7 +798,7 @@ class VolumeRenderer:
         wp.launch(
             kernel,
             dim=tiles * 32,
-            inputs=[self.sums, self.bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx),
+            inputs=[self.sums, self.encoding_bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx),
                     table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd,
                     right, up, width, height, float(step * self.dx), float(termination), wp.vec3(*map(float, background)),
                     wp.vec4(*map(float, light))],
@@ -838,7 +841,7 @@ class VolumeRenderer:
         img = wp.empty((height, width, 4), dtype=wp.uint8, device=self.device)
         dims, _ = self._args()
         wp.launch(_grid_kernels(self.precision).slice_image, dim=(height, width),
-                  inputs=[self.sums, self.bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table, float(tf.vmin),
+                  inputs=[self.sums, self.encoding_bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table, float(tf.vmin),
                           float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background))],
                   outputs=[img], device=self.device)
         return img
@@ -875,7 +878,7 @@ class VolumeRenderer:
         scale = scale if scale > 0.0 else 1.0
         phi = wp.empty(self.shape, dtype=float, device=self.device)
         wp.launch(g.iso_field, dim=self.shape,
-                  inputs=[self.sums, self.bounds, float(level), 1.0 if inside == "above" else -1.0, float(1.0 / scale),
+                  inputs=[self.sums, self.encoding_bounds, float(level), 1.0 if inside == "above" else -1.0, float(1.0 / scale),
                           int(field == "coverage"), int(clip_to_body)],
                   outputs=[phi], device=self.device)
         from warp.geometry import IsoSurfaceMarchingCubes

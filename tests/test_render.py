@@ -14,7 +14,7 @@ import warp as wp
 from sph_warp import parse_case
 from sph_warp.errors import InputError
 from sph_warp.neighbours import interpolate
-from sph_warp.kernels.render import BIG, BRICK
+from sph_warp.kernels.render import BIG, BRICK, DEN_EPS_F16
 from sph_warp.render import Camera, TransferFunction, VolumeRenderer, colorbar_width, png_bytes, save_mesh
 
 R = 0.01  # sphere radius [m]
@@ -93,7 +93,8 @@ def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
     term's float32 rounding, 6 ulps) and a = K 2^-25 (half the spacing of float16's subnormals, below 2^-14,
     where the rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by <= 2 (gamma S1
     + a) / ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding. K is counted node by
-    node (the particles within 2h). A node one particle reaches holds its float32 weight rounded once to float16,
+    node (the particles within 2h). The grid counts S1 <= 2^-14 as empty (DEN_EPS_F16): at every node it shows
+    the bound stays below about 4 K u of the range. A node one particle reaches holds its float32 weight rounded once to float16,
     bit for bit; a constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that plain
     float16 sums of f V W could not resolve."""
     dx = 1.0e-3
@@ -109,7 +110,7 @@ def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
     r16.splat(xa, fa, va, h)
     r32.splat(xa, fa, va, h)
     assert r16.sums.numpy().dtype == np.float16 and r16.sums.numpy().nbytes * 2 == r32.sums.numpy().nbytes
-    f0, f1 = r16.bounds.numpy()
+    f0, f1 = r16.encoding_bounds.numpy()
     assert f0 == f.astype(np.float32).min() and f1 == f.astype(np.float32).max()
     nodes = r16.node_positions().reshape(-1, 3)
     K = (np.linalg.norm(nodes[:, None, :] - p[None, :, :], axis=-1) < 2.0 * h).sum(axis=1)
@@ -126,16 +127,19 @@ def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = 2.0 * (gamma * wsum + a) / ((1.0 - gamma) * wsum - a)
     bound = ratio * scale + 4.0 * 2.0**-24 * (abs(float(f0)) + scale)
-    assert np.all(np.abs(val[reached] - ref[reached]) <= bound[reached])
-    assert np.all(val[wsum == 0.0] == 0.0) and np.all(cov[wsum == 0.0] == 0.0)
+    shown = cov > DEN_EPS_F16  # every node the f16 grid counts as covered, the support's tails included
+    assert shown.sum() > reached.sum()
+    assert np.all(np.abs(val[shown] - ref[shown]) <= bound[shown])
+    assert np.all(bound[shown] <= 4.0 * K[shown] * u * (1.0 + 0.01 * K[shown]) * scale)  # the documented ~4 K u
+    assert np.all(val[~shown] == 0.0) and np.all(cov[wsum == 0.0] == 0.0)
     single = K == 1
     np.testing.assert_array_equal(r16.sums.numpy()[..., 1].reshape(-1)[single],
                                   r32.sums.numpy()[..., 1].reshape(-1)[single].astype(np.float16))
-    print(f"f16 grid: value error max {np.abs(val - ref)[reached].max() / scale:.2e} of the range (bound at the "
-          f"worst node {bound[reached].max() / scale:.2e}), K up to {K.max()}")
+    print(f"f16 grid: value error max {np.abs(val - ref)[shown].max() / scale:.2e} of the range (bound at the "
+          f"worst node {bound[shown].max() / scale:.2e}), K up to {K.max()}")
     r16.splat(xa, wp.full(len(p), 3.5e7, dtype=wp.float32, device=device), va, h)
     v = r16.values().reshape(-1)
-    assert np.all(v[r16.coverage().reshape(-1) > 1e-6] == np.float32(3.5e7))
+    assert np.all(v[r16.coverage().reshape(-1) > DEN_EPS_F16] == np.float32(3.5e7))
 
 
 def test_f16_grid_of_isolated_particles_is_each_weight_rounded_once(device):
@@ -165,7 +169,7 @@ def test_f16_grid_of_isolated_particles_is_each_weight_rounded_once(device):
     np.testing.assert_array_equal(s16[:, 1], s32[:, 1].astype(np.float16))
     normal = s32[:, 1] >= 2.0**-14
     assert normal.sum() > 5000
-    f0, f1 = (float(b) for b in r16.bounds.numpy())
+    f0, f1 = (float(b) for b in r16.encoding_bounds.numpy())
     fj = f.astype(np.float32)[near.argmax(axis=1)]
     err = np.abs(r16.values().reshape(-1) - fj)[normal]
     assert err.max() <= 2.0**-10 * (1.0 + 2.0**-10) * (f1 - f0) + 4.0 * 2.0**-24 * (abs(f0) + (f1 - f0))
@@ -221,7 +225,8 @@ def test_a_splat_after_other_splats_equals_a_splat_on_a_fresh_grid(device, preci
 
 
 # ---------------------------------------------------------------------------------------------------- ray caster
-def test_uniform_sphere_renders_its_optical_depth(device):
+@pytest.mark.parametrize("precision", ["f32", "f16"])
+def test_uniform_sphere_renders_its_optical_depth(device, precision):
     """A sphere of radius R and uniform extinction kappa [1/m] renders to alpha = 1 - exp(-kappa 2 sqrt(R^2 - b^2))
     (b: the ray's distance from the centre) at two step sizes.
 
@@ -233,8 +238,10 @@ def test_uniform_sphere_renders_its_optical_depth(device):
     quantisation of alpha (q = 0.5/255 / (1 - alpha) in optical depth) every pixel must satisfy
         kappa (L(R - delta) - dt) - q <= tau <= kappa (L(R + delta) + dt) + q,   L(s) = 2 sqrt(s^2 - b^2).
     Away from the silhouette the error must stay below kappa (dt + 2 delta) + q, and its mean (sampling
-    errors cancel; absorption is per unit length) below kappa (dx^2 / (2R) + dt / 10)."""
-    r = distance_volume(33, device=device)
+    errors cancel; absorption is per unit length) below kappa (dx^2 / (2R) + dt / 10). An f16 grid stores each
+    loaded v relative to its range to 2^-12 of it (one rounding, coverage 1 exact): the surface moves by at most
+    that much more (|grad v| = 1), added to delta and to the mean's bound."""
+    r = distance_volume(33, device=device, precision=precision)
     dx = r.dx
     kappa = 0.75 / R  # optical depth 1.5 through the centre
     T = 256
@@ -248,7 +255,9 @@ def test_uniform_sphere_renders_its_optical_depth(device):
     def chord(s):
         return 2.0 * np.sqrt(np.clip(s * s - b * b, 0.0, None))
 
-    delta = dx * dx / (4.0 * R) + 2.0 * R / (T - 1)
+    lo_v, hi_v = (float(b) for b in r.encoding_bounds.numpy())
+    stored = 2.0**-12 * (hi_v - lo_v) if precision == "f16" else 0.0
+    delta = dx * dx / (4.0 * R) + 2.0 * R / (T - 1) + stored
     inner = b < R - 2.0 * dx
     assert inner.sum() > 400 and (b > R + dx).sum() > 200
     for step in (0.5, 0.25):
@@ -261,7 +270,7 @@ def test_uniform_sphere_renders_its_optical_depth(device):
         assert np.all(tau >= kappa * (chord(R - delta) - dt) - q)
         err = tau - kappa * chord(R)
         assert np.abs(err[inner]).max() <= kappa * (dt + 2.0 * delta) + q[inner].max()
-        assert abs(err[inner].mean()) <= kappa * (dx * dx / (2.0 * R) + 0.1 * dt)
+        assert abs(err[inner].mean()) <= kappa * (dx * dx / (2.0 * R) + 0.1 * dt + 2.0 * stored)
         assert np.all(img[b > R + delta + dx][..., :3] == 0)  # black background, nothing outside
         print(f"step {step}: max |tau - tau_exact| = {np.abs(err).max():.4f} (inner {np.abs(err[inner]).max():.4f}, "
               f"mean {err[inner].mean():+.4f}; kappa dt = {kappa * dt:.4f})")
