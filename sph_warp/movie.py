@@ -233,7 +233,7 @@ class FieldRenderer:
         the grid box ('follow') and sets the colour range (`settings.vrange` or `default_range`)."""
         s = self.settings
         real = getattr(x.dtype, "_wp_scalar_type_", x.dtype)
-        k = _splat_kernels(self.kernel, self.dim, real)
+        k = _splat_kernels(self.kernel, self.dim, real, s.precision)
         r = self.renderer
         if s.bounds == "follow":
             b = self._reduce(k.bounding_box, x, [BIG] * 3 + [-BIG] * 3)
@@ -409,8 +409,9 @@ def render_result(h5_path, frame=-1, field="von_mises", device=None, **settings)
     """Render stored frame `frame` (index into /frames; negative counts from the end) of a result file as
     the live MovieObserver with the same settings renders that step: (h, w, 3) uint8 RGB.
 
-    Keyword arguments are FrameSettings fields. Raises InputError for an unreadable file, a missing frame or
-    an unknown or absent field."""
+    Keyword arguments are FrameSettings fields (the view is not stored in the result: pass the live run's,
+    `precision` included, to get its image). Raises InputError for an unreadable file, a missing frame or an
+    unknown or absent field."""
     from .output import open_result
 
     check_field(field)

@@ -22,6 +22,9 @@ particles, one step timed as in `sph-warp bench`, one frame (von Mises; splat + 
 `--sim-resolution` nodes, shading on) timed as MovieObserver renders it, and the fraction of the run that
 rendering every K steps adds.
 
+`--grid-precision f32 f16` times both grid precisions and compares each shaded image with the first one's (RGBA
+levels of 255).
+
 Run the baseline in the same device command and compare (`--baseline PATH` runs it and prints the ratios):
     python3 -m sph_warp.render_bench --baseline ../shared/bench/naive_raycast.py
 """
@@ -216,7 +219,8 @@ def main(argv=None):
                    help="live-view test: particles (default 1e7, 2e4 on a CPU; 0 skips it)")
     p.add_argument("--live-grid", type=int, default=None, help="live-view grid nodes per edge (default 512, 32)")
     p.add_argument("--grid-precision", nargs="+", default=["f32"], choices=("f32", "f16"),
-                   help="precision of the grid's sums (several: each is timed; f16 images are compared with f32)")
+                   help="precision of the grid's sums (several: each is timed, and its shaded image compared with "
+                        "the first one's)")
     p.add_argument("--baseline", default=None, help="path of naive_raycast.py: run it first and print ratios")
     p.add_argument("--json", default=None, help="also write all rows to this JSON file")
     a = p.parse_args(argv)

@@ -1,9 +1,13 @@
-"""Compile the renderer's splat and grid modules for a CUDA arch without a GPU (NVRTC only): catches CUDA-only
-compile errors (and differences between Warp versions) before a device lease: the splat, grid and ray-cast
-modules for both grid precisions.
+"""Compile the renderer's modules for a CUDA arch without a GPU (NVRTC only): the splat, grid and ray-cast modules
+(every shading, with and without empty-space skipping) for both grid precisions. Catches CUDA-only compile errors
+(and differences between Warp versions) before a device lease; `--registers` then prints each ray-cast kernel's
+registers and stack frame from the cubins (.nv.info).
 
-    PYTHONPATH=/path/to/other/warp:. python3 tools/aot_check.py [arch]
+    PYTHONPATH=/path/to/other/warp:. python3 tools/aot_check.py [arch] [--registers]
 """
+import glob
+import os
+import struct
 import sys
 import tempfile
 
@@ -13,16 +17,55 @@ wp.config.quiet = True
 wp.init()
 from sph_warp import render  # noqa: E402
 
-arch = int(sys.argv[1]) if len(sys.argv) > 1 else 90
+
+def cubin_resources(path):
+    """{'regs': registers a thread, 'frame': stack frame bytes} of the (one) kernel in a cubin, from the ELF's
+    .nv.info attributes (EIATTR_REGCOUNT 0x2f, EIATTR_FRAME_SIZE 0x11 hold (function index, value))."""
+    b = open(path, "rb").read()
+    shoff = struct.unpack_from("<Q", b, 0x28)[0]
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", b, 0x3A)
+    hdrs = [struct.unpack_from("<IIQQQQIIQQ", b, shoff + i * shentsize) for i in range(shnum)]
+    strtab = hdrs[shstrndx][4]
+    out = {}
+    for h in hdrs:
+        name = b[strtab + h[0]: b.index(b"\0", strtab + h[0])].decode()
+        if not name.startswith(".nv.info"):
+            continue
+        d, i = b[h[4]: h[4] + h[5]], 0
+        while i + 2 <= len(d):
+            fmt, attr = d[i], d[i + 1]
+            if fmt == 0x04:  # EIFMT_SVAL: u16 size, payload
+                size = struct.unpack_from("<H", d, i + 2)[0]
+                if attr in (0x2F, 0x11) and size >= 8:
+                    out["regs" if attr == 0x2F else "frame"] = struct.unpack_from("<II", d, i + 4)[1]
+                i += 4 + size
+            elif fmt in (0x02, 0x03):  # EIFMT_BVAL, EIFMT_HVAL
+                i += 4
+            elif fmt == 0x01:  # EIFMT_NVAL
+                i += 2
+            else:
+                break
+    return out
+
+
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+arch = int(args[0]) if args else 90
 out = tempfile.mkdtemp(prefix="aot_")
 mods = [render._splat_kernels(kind, dim, real, prec).module for kind in ("cubic_spline", "wendland_c2")
         for dim in (3, 2) for real in (wp.float32, wp.float64) for prec in ("f32", "f16")]
+casts = {}
 for prec in ("f32", "f16"):
     mods.append(render._grid_kernels(prec).module)
     for shading in ("none", "cell", "central"):
-        kernel = render._raycast_kernel(shading, True, prec)
-        mods.append(kernel.module)
+        for skip in (True, False):
+            m = render._raycast_kernel(shading, skip, prec).module
+            casts[m.name] = f"ray cast {prec} {shading:7s} skip_empty={skip}"
+            mods.append(m)
 for m in mods:
     wp.compile_aot_module(m, arch=arch, use_ptx=False, module_dir=out)
     print("ok", m.name, flush=True)
 print(f"warp {wp.__version__}: {len(mods)} modules compiled for sm_{arch} in {out}")
+if "--registers" in sys.argv:
+    for name, what in casts.items():
+        for path in glob.glob(os.path.join(out, f"wp_{name}_*.cubin")):
+            print(what, cubin_resources(path))
