@@ -13,8 +13,10 @@ PYTHONPATH=$PWD:$base timeout -s INT ${T_NEW:-260} python3 -m sph_warp.render_be
   --json "$out/render_new.json" > "$out/render_new.txt" 2>&1
 # 2. the session-6 code on the same card, f32, 512^3 and 1024^3 at h = dx (same command as 1)
 if [ -d old_s6 ] && [ -z "${SKIP_OLD:-}" ]; then
-  PYTHONPATH=$PWD/old_s6:$base timeout -s INT ${T_OLD:-90} python3 -m sph_warp.render_bench --grids 512 1024 \
-    --h-modes voxel --no-sim --live-particles 0 > "$out/render_old_s6.txt" 2>&1
+  # (run from inside old_s6: `python -m` puts the working directory first on sys.path, so in run 19, started from
+  # the repository root, this imported the new code; its row is not a control)
+  (cd old_s6 && PYTHONPATH=$PWD:$base timeout -s INT ${T_OLD:-90} python3 -m sph_warp.render_bench --grids 512 1024 \
+    --h-modes voxel --no-sim --live-particles 0) > "$out/render_old_s6.txt" 2>&1
 fi
 # 3. the renderer's tests on CUDA
 PYTHONPATH=$PWD:$base SPH_WARP_TEST_DEVICES=cuda:0 timeout -s INT ${T_TESTS:-200} python3 -m pytest -q -p no:cacheprovider \
