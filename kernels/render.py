@@ -124,10 +124,16 @@ def _make_sampling(module, node=wp.vec2f):
         fr = wp.clamp(g - float(i0), 0.0, 1.0)
         return i0, i1, fr
 
-    @wp.func(module=module)
-    def at(sums: wp.array3d(dtype=node), k: int, j: int, i: int):
-        """(S0, S1) of node (i, j, k) in float32."""
-        return wp.vec2f(sums[k, j, i])
+    if node == wp.vec2f:
+        @wp.func(module=module)
+        def at(sums: wp.array3d(dtype=node), k: int, j: int, i: int):
+            """(S0, S1) of node (i, j, k) in float32."""
+            return sums[k, j, i]
+    else:
+        @wp.func(module=module)
+        def at(sums: wp.array3d(dtype=node), k: int, j: int, i: int):
+            """(S0, S1) of node (i, j, k) in float32."""
+            return wp.vec2f(sums[k, j, i])
 
     @wp.func(module=module)
     def corners(sums: wp.array3d(dtype=node), i0: int, i1: int, j0: int, j1: int, k0: int, k1: int):
@@ -1048,10 +1054,14 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         if px >= width or py >= height:
             return
         # the transfer function's range in the grid's encoding (f = f0 + scale S0/S1; a float32 grid: f0 = 0,
-        # scale = 1): classify then takes S0/S1 directly, and d(opacity)/d(S0/S1) comes out in those units
-        f0, scale = f.decoding(bounds)
-        vmin_e = (vmin - f0) / scale
-        inv_e = inv_range * scale
+        # scale = 1, nothing to do): classify then takes S0/S1 directly, and d(opacity)/d(S0/S1) comes out in
+        # those units
+        vmin_e = vmin
+        inv_e = inv_range
+        if wp.static(node == wp.vec2h):
+            f0, scale = f.decoding(bounds)
+            vmin_e = (vmin - f0) / scale
+            inv_e = inv_range * scale
         su = 2.0 * (float(px) + 0.5) / float(width) - 1.0
         sv = 1.0 - 2.0 * (float(py) + 0.5) / float(height)
         d = wp.normalize(fwd + su * right + sv * up)
