@@ -617,8 +617,8 @@ class VolumeRenderer:
             if self.precision == "f16":  # the encoding's bounds: those of the sorted particles' finite values
                 wp.copy(self.encoding_bounds, self._bounds_reset)
                 threads = min(n, 4096)
-                wp.launch(k.value_bounds, dim=threads, inputs=[pf, starts, counts, threads], outputs=[self.encoding_bounds],
-                          device=self.device)
+                wp.launch(k.value_bounds, dim=threads, inputs=[pf, starts, counts, threads],
+                          outputs=[self.encoding_bounds], device=self.device)
         finally:  # the main stream joins the memset even if a launch raised (nothing may race it afterwards)
             if cleared is not None:
                 wp.get_stream(self.device).wait_event(cleared)
@@ -798,10 +798,10 @@ class VolumeRenderer:
         wp.launch(
             kernel,
             dim=tiles * 32,
-            inputs=[self.sums, self.encoding_bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)), float(1.0 / self.dx),
-                    table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), float(self._extinction(tf)), eye, fwd,
-                    right, up, width, height, float(step * self.dx), float(termination), wp.vec3(*map(float, background)),
-                    wp.vec4(*map(float, light))],
+            inputs=[self.sums, self.encoding_bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)),
+                    float(1.0 / self.dx), table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)),
+                    float(self._extinction(tf)), eye, fwd, right, up, width, height, float(step * self.dx),
+                    float(termination), wp.vec3(*map(float, background)), wp.vec4(*map(float, light))],
             outputs=[out],
             device=self.device,
         )
@@ -841,8 +841,8 @@ class VolumeRenderer:
         img = wp.empty((height, width, 4), dtype=wp.uint8, device=self.device)
         dims, _ = self._args()
         wp.launch(_grid_kernels(self.precision).slice_image, dim=(height, width),
-                  inputs=[self.sums, self.encoding_bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table, float(tf.vmin),
-                          float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background))],
+                  inputs=[self.sums, self.encoding_bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table,
+                          float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background))],
                   outputs=[img], device=self.device)
         return img
 
@@ -878,8 +878,8 @@ class VolumeRenderer:
         scale = scale if scale > 0.0 else 1.0
         phi = wp.empty(self.shape, dtype=float, device=self.device)
         wp.launch(g.iso_field, dim=self.shape,
-                  inputs=[self.sums, self.encoding_bounds, float(level), 1.0 if inside == "above" else -1.0, float(1.0 / scale),
-                          int(field == "coverage"), int(clip_to_body)],
+                  inputs=[self.sums, self.encoding_bounds, float(level), 1.0 if inside == "above" else -1.0,
+                          float(1.0 / scale), int(field == "coverage"), int(clip_to_body)],
                   outputs=[phi], device=self.device)
         from warp.geometry import IsoSurfaceMarchingCubes
 

@@ -87,16 +87,16 @@ def test_splat_is_the_shepard_sph_interpolation(device, dim, h_over_dx, res, rea
 
 
 def test_f16_grid_holds_the_sums_to_half_precision_rounding(device):
-    """The f16 grid stores (sum V W (f - f0)/scale, sum V W) with (f0, f0 + scale) the bounds of the values,
-    each sum rounded to float16 (unit roundoff u = 2^-11) at every one of its K atomic adds. For K non-negative
-    terms rounded to nearest in any order, |error| <= gamma_K S + a with gamma_K = K u / (1 - K u) (plus each
-    term's float32 rounding, 6 ulps) and a = K 2^-25 (half the spacing of float16's subnormals, below 2^-14,
-    where the rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by <= 2 (gamma S1
-    + a) / ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding. K is counted node by
-    node (the particles within 2h). The grid counts S1 <= 2^-14 as empty (DEN_EPS_F16): at every node it shows
-    the bound stays below about 4 K u of the range. A node one particle reaches holds its float32 weight rounded once to float16,
-    bit for bit; a constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that plain
-    float16 sums of f V W could not resolve."""
+    """The f16 grid stores (sum V W (f - f0)/scale, sum V W) with (f0, f0 + scale) the bounds of the values, each sum
+    rounded to float16 (unit roundoff u = 2^-11) at every one of its K atomic adds. For K non-negative terms
+    rounded to nearest in any order, |error| <= gamma_K S + a with gamma_K = K u / (1 - K u) (plus each term's
+    float32 rounding, 6 ulps) and a = K 2^-25 (half the spacing of float16's subnormals, below 2^-14, where the
+    rounding is absolute: the support's tails). With 0 <= S0' <= S1, S0'/S1 then errs by <= 2 (gamma S1 + a) /
+    ((1 - gamma) S1 - a), the decoded value by that times scale plus float32 rounding. K is counted node by node
+    (the particles within 2h). The grid counts S1 <= 2^-14 as empty (DEN_EPS_F16): at every node it shows the
+    bound stays below about 4 K u of the range. A node one particle reaches holds its float32 weight rounded once
+    to float16, bit for bit; a constant field decodes exactly. The field has a large offset (1e8 Pa +- 60 %) that
+    plain float16 sums of f V W could not resolve."""
     dx = 1.0e-3
     h = 1.3 * dx
     p = lattice_sphere(4.0e-3, dx, center=(0.2e-3, -0.1e-3, 0.3e-3))
