@@ -598,7 +598,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
         sums: wp.array3d(dtype=node),
     ):
         """Add (V f W, V W) of sorted particle tid (cell order: a warp works on neighbours) to every node within
-        its support sphere (each x-row's node range comes from the sphere), GROUP aligned nodes per 16-byte
+        its support sphere (each x-row's node range comes from the sphere), G aligned nodes per 16-byte
         atomic add where two or more of them are in range; the sorted particles end at the last sort cell's
         end (particles with a non-finite position were left out). A float16 grid gets the encoded value
         (f - f0) / scale (`bounds`, see the module doc)."""
@@ -632,7 +632,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
                         rx = wp.sqrt(rx2) * inv_dx
                         i0 = wp.max(int(wp.ceil(gv[0] - rx)), 0)
                         i1 = wp.min(int(wp.floor(gv[0] + rx)), dims[0] - 1)
-                        # flat index of node (0, j, k), (k ny + j) nx, modulo GROUP, without forming it (no
+                        # flat index of node (0, j, k), (k ny + j) nx, modulo G, without forming it (no
                         # int32 overflow)
                         row = ((k % G) * (dims[1] % G) + j % G) * (dims[0] % G)
                         i = i0
