@@ -26,7 +26,8 @@ import warp as wp
 from .errors import InputError
 from .kernels.render import BIG
 from .kernels.smoothing import KERNELS
-from .render import CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate, box_around, shading_mode
+from .render import (CHUNK, GRID_PRECISIONS, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate,
+                     box_around, shading_mode)
 
 __all__ = ["FIELDS", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
            "default_range", "case_info", "check_field", "SAMPLE"]
@@ -94,8 +95,8 @@ class FrameSettings:
         self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
-        if self.precision not in ("f32", "f16"):
-            raise ValueError(f"grid precision must be f32 or f16, got {self.precision!r}")
+        if self.precision not in GRID_PRECISIONS:
+            raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {self.precision!r}")
 
 
 def case_info(case=None, text=None):

@@ -35,6 +35,7 @@ __all__ = [
     "TransferFunction",
     "VolumeRenderer",
     "SHADING",
+    "GRID_PRECISIONS",
     "shading_mode",
     "box_around",
     "Mesh",
@@ -360,6 +361,9 @@ def _grid_kernels(precision="f32"):
     return _CACHE[key]
 
 
+GRID_PRECISIONS = tuple(GRID_NODES)
+"""Precisions of the grid's sums: "f32", "f16" (see VolumeRenderer)."""
+
 SHADING = ("none", "cell", "central")
 """Gradient shading modes of the ray caster: off, the gradient of the trilinear cell (free of memory
 traffic; True means this), central differences (smoother, slower). See sph_warp.kernels.render."""
@@ -495,8 +499,8 @@ class VolumeRenderer:
     def __init__(self, lo, hi, resolution=128, device=None, dim=3, precision="f32"):
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
-        if precision not in GRID_NODES:
-            raise ValueError(f"grid precision must be one of {', '.join(GRID_NODES)}, got {precision!r}")
+        if precision not in GRID_PRECISIONS:
+            raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {precision!r}")
         self.precision = precision
         self.dim = dim
         self.device = wp.get_device(device)
@@ -623,7 +627,8 @@ class VolumeRenderer:
             if cleared is not None:
                 wp.get_stream(self.device).wait_event(cleared)
         dims, _ = self._args()
-        wp.launch(k.scatter, dim=n, inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h), self.encoding_bounds],
+        wp.launch(k.scatter, dim=n,
+                  inputs=[pg, pf, starts, counts, dims, real(self.dx), real(h), self.encoding_bounds],
                   outputs=[self.sums], device=self.device)
         self._version += 1
 

@@ -205,6 +205,8 @@ def main(argv=None):
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     cuda = wp.is_cuda_available()
+    from .render import GRID_PRECISIONS
+
     p = argparse.ArgumentParser(prog="python3 -m sph_warp.render_bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default=None, help="default: cuda:0 when present, else cpu")
     p.add_argument("--particles", type=int, default=None, help="default 1e6 (2e4 on a CPU)")
@@ -218,7 +220,7 @@ def main(argv=None):
     p.add_argument("--live-particles", type=int, default=None,
                    help="live-view test: particles (default 1e7, 2e4 on a CPU; 0 skips it)")
     p.add_argument("--live-grid", type=int, default=None, help="live-view grid nodes per edge (default 512, 32)")
-    p.add_argument("--grid-precision", nargs="+", default=["f32"], choices=("f32", "f16"),
+    p.add_argument("--grid-precision", nargs="+", default=["f32"], choices=GRID_PRECISIONS,
                    help="precision of the grid's sums (several: each is timed, and its shaded image compared with "
                         "the first one's)")
     p.add_argument("--baseline", default=None, help="path of naive_raycast.py: run it first and print ratios")

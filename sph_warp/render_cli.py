@@ -13,6 +13,7 @@ import sys
 
 from .errors import EXIT_OK, InputError
 from .movie import FIELDS, MovieObserver, check_field
+from .render import GRID_PRECISIONS
 
 __all__ = ["add_run_arguments", "make_observers", "close_observers", "add_render_command", "cmd_render",
            "parse_camera", "parse_size", "parse_range", "parse_bounds", "parse_resolution"]
@@ -36,7 +37,7 @@ def _add_view_arguments(p):
                    help="gradient shading: cell (the trilinear cell's own gradient, no extra memory reads; "
                         "default), central (central differences: smoother highlights, slower), none")
     p.add_argument("--no-shading", action="store_true", help="no gradient shading (same as --shading none)")
-    p.add_argument("--grid-precision", default="f32", choices=("f32", "f16"),
+    p.add_argument("--grid-precision", default="f32", choices=GRID_PRECISIONS,
                    help="precision of the render grid's sums: f32 (default) or f16 (half the memory and memory "
                         "traffic; values to a few 1e-3 of the range of the field's values)")
 

@@ -52,9 +52,9 @@ args = [a for a in sys.argv[1:] if not a.startswith("--")]
 arch = int(args[0]) if args else 90
 out = tempfile.mkdtemp(prefix="aot_")
 mods = [render._splat_kernels(kind, dim, real, prec).module for kind in ("cubic_spline", "wendland_c2")
-        for dim in (3, 2) for real in (wp.float32, wp.float64) for prec in ("f32", "f16")]
+        for dim in (3, 2) for real in (wp.float32, wp.float64) for prec in render.GRID_PRECISIONS]
 casts = {}
-for prec in ("f32", "f16"):
+for prec in render.GRID_PRECISIONS:
     mods.append(render._grid_kernels(prec).module)
     for shading in ("none", "cell", "central"):
         for skip in (True, False):
