@@ -622,6 +622,13 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path):
                               "--image-size", "48x40", "--device", device])
     assert cmd_render(args) == 0
     same_image(cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB), movie.images[3])
+    # --grid-precision f16 reaches the renderer: the image of render_result with precision="f16"
+    out16 = tmp_path / "last16.png"
+    args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out16), "--resolution", "20",
+                              "--image-size", "48x40", "--device", device, "--grid-precision", "f16"])
+    assert cmd_render(args) == 0
+    same_image(cv2.cvtColor(cv2.imread(str(out16)), cv2.COLOR_BGR2RGB),
+               render_result(result.path, 3, "von_mises", device=device, precision="f16", **view))
     assert "frames" in movie.summary() and movie.cost()[0] > 0.0
     # bad input: InputError naming the file and the key
     (tmp_path / "junk.h5").write_text("not hdf5")
@@ -646,6 +653,9 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path):
     obs = make_observers(run.parse_args(["c.toml", "--movie", str(tmp_path / "m.mp4"), "--field", "pressure",
                                          "--every", "5", "--camera", "10,20,0.02"]), sim)
     assert len(obs) == 1 and obs[0].every_steps == 5 and obs[0].settings.field == "pressure"
+    assert obs[0].settings.precision == "f32"
+    obs = make_observers(run.parse_args(["c.toml", "--movie", str(tmp_path / "m.mp4"), "--grid-precision", "f16"]), sim)
+    assert obs[0].settings.precision == "f16"
     assert make_observers(run.parse_args(["c.toml"]), sim) == []
     with pytest.raises(InputError, match="unknown field"):
         make_observers(run.parse_args(["c.toml", "--movie", "m.mp4", "--field", "stress"]), sim)
