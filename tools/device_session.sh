@@ -2,16 +2,13 @@
 # Batches of GPU work for one lease (after `source .devwarp/b/install.sh` or /opt/devwarp/env.sh).
 #   bash tools/device_session.sh tests|bench|render|head_scale|stability|head|tradeoff ...
 # Logs go to $OUT; each part prints a short summary last.
-# Still to measure (open issue 4, and reruns), in the order a short lease should take them:
-#   render                 (RENDER_ARGS="--grid-precision f32 f16 --grids 512 --no-sim": the float16 grid's shaded cast
-#                           after the register cap of commit 2c8d16c (143 FPS before it, 211 for float32); its splat
-#                           was 0.85 ms on an H200 (docs/gpu_runs/2026-12-16_s7); T_RENDER=150). In the same command
-#                           the session-6 code for the float32 rows (git archive 0d02eda into old_s6/, run from
-#                           inside it: docs/gpu_runs/2026-12-16_s7/run.sh), which may have been 5 % faster
-#   tests                  (PYTEST_ARGS="tests/test_dynamics.py": sph_form has not run on CUDA; test_render ran in
-#                           session 7; ~60 s)
+# Still to measure (reruns), in the order a short lease should take them:
+#   tests                  (the whole suite on CUDA: test_render and test_dynamics ran there in session 8, the
+#                           other files in earlier sessions only; ~300 s)
 #   head                   (HEAD_ARGS="--cases simple --levels 0" with sph_form = "volume" needs a case edit, not
 #                           --append: it is a [simulation] key)
+# The renderer's figures of session 8 (float16 cast after the register cap, the session-6 control) are in
+# docs/gpu_runs/2026-12-16_s8.
 set -u
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
