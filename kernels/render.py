@@ -35,8 +35,9 @@ The splat: a sorted scatter
 An exact SPH sum at every node costs N (4 pi / 3) (2h / dx)^3 particle-node pairs whichever side loops; the choice
 is about what each pair costs. We scatter: one thread per particle adds (V f W, V W) to every node inside its
 support sphere (each x-row's node range comes from the sphere, so no candidate node is wasted; the innermost loop
-runs along x, the contiguous axis), G aligned neighbouring nodes per 16-byte atomic add where two or more of them
-are in range (G = 2 in float32, 4 in float16; one node's add otherwise). The particles are first sorted by sort
+runs along x, the contiguous axis), one 16-byte atomic add for each aligned group of G neighbouring nodes that
+holds a node in range (G = 2 in float32, 4 in float16; the lanes out of range add zeros; node by node only where a
+group would cross the row's end, nx not a multiple of G). The particles are first sorted by sort
 cell (BRICK^3 nodes, the macro cells' size; z slowest) with a counting sort (`bin_particles` counts and ranks
 them, `place_particles` writes their grid coordinates, volume and value in cell order), so that the threads of a
 warp are neighbours in space and their atomics land in the same cache lines; the sorted particles of each cell
@@ -598,8 +599,8 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
         sums: wp.array3d(dtype=node),
     ):
         """Add (V f W, V W) of sorted particle tid (cell order: a warp works on neighbours) to every node within
-        its support sphere (each x-row's node range comes from the sphere), G aligned nodes per 16-byte
-        atomic add where two or more of them are in range; the sorted particles end at the last sort cell's
+        its support sphere (each x-row's node range comes from the sphere), each aligned group of G nodes that
+        holds one in range in one 16-byte atomic add; the sorted particles end at the last sort cell's
         end (particles with a non-finite position were left out). A float16 grid gets the encoded value
         (f - f0) / scale (`bounds`, see the module doc)."""
         c = wp.tid()
@@ -635,31 +636,25 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
                         # flat index of node (0, j, k), (k ny + j) nx, modulo G, without forming it (no
                         # int32 overflow)
                         row = ((k % G) * (dims[1] % G) + j % G) * (dims[0] % G)
-                        i = i0
-                        while i <= i1:
-                            gs = i - (row + i) % G  # the first node of i's aligned group
-                            ge = wp.min(gs + (G - 1), i1)  # its last node in range
-                            if ge > i and gs >= 0 and gs + (G - 1) < dims[0]:  # >= 2 nodes, group inside the row
-                                s0 = wp.vec4f()
-                                ws = wp.vec4f()
+                        gs = i0 - (row + i0) % G  # the first node of i0's aligned group
+                        while gs <= i1:  # one aligned group of G nodes a pass, its lanes outside [i0, i1] zero
+                            s0 = wp.vec4f()
+                            ws = wp.vec4f()
+                            for l in range(G):
+                                q = gs + l
+                                if q >= i0 and q <= i1:
+                                    ddx = (real(q) - gv[0]) * dx
+                                    # seed 001 eq (9): numerator V f W and Shepard denominator V W
+                                    w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
+                                    s0[l] = wp.float32(w * fp)
+                                    ws[l] = wp.float32(w)
+                            if gs >= 0 and gs + (G - 1) < dims[0]:
+                                add_group(sums, k, j, gs, s0, ws)  # (lanes whose weight is not > 0 add zeros)
+                            else:  # a group across the row's ends (nx not a multiple of G): node by node
                                 for l in range(G):
-                                    q = gs + l
-                                    if q >= i and q <= ge:
-                                        # (as the single-node path below: a node's weight does not depend on
-                                        # G, so float16 and float32 grids see the same float32 weights)
-                                        ddx = (real(q) - gv[0]) * dx
-                                        # seed 001 eq (9): numerator V f W and Shepard denominator V W
-                                        w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
-                                        s0[l] = wp.float32(w * fp)
-                                        ws[l] = wp.float32(w)
-                                add_group(sums, k, j, gs, s0, ws)
-                                i = ge + 1
-                            else:
-                                ddx = (real(i) - gv[0]) * dx
-                                w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)  # seed 001 eq (9)
-                                if w > real(0.0):
-                                    add_node(sums, k, j, i, wp.vec2f(wp.float32(w * fp), wp.float32(w)))
-                                i += 1
+                                    if ws[l] > 0.0:
+                                        add_node(sums, k, j, gs + l, wp.vec2f(s0[l], ws[l]))
+                            gs += G
 
     return SimpleNamespace(vec3=vec3, vec4=vec4, particle_volume=particle_volume, cast_int=cast_int,
                            strided_sample=strided_sample, bounding_box=bounding_box, bin_particles=bin_particles,
