@@ -37,7 +37,7 @@ is about what each pair costs. We scatter: one thread per particle adds (V f W, 
 support sphere (each x-row's node range comes from the sphere, so no candidate node is wasted; the innermost loop
 runs along x, the contiguous axis), one 16-byte atomic add for each aligned group of G neighbouring nodes that
 holds a node in range (G = 2 in float32, 4 in float16; the lanes out of range add zeros; node by node only where a
-group would cross the row's end, nx not a multiple of G). The particles are first sorted by sort
+group would cross one of the row's ends, nx not a multiple of G). The particles are first sorted by sort
 cell (BRICK^3 nodes, the macro cells' size; z slowest) with a counting sort (`bin_particles` counts and ranks
 them, `place_particles` writes their grid coordinates, volume and value in cell order), so that the threads of a
 warp are neighbours in space and their atomics land in the same cache lines; the sorted particles of each cell

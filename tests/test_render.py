@@ -573,10 +573,11 @@ normal = [0.0, 0.0, 1.0]
 """
 
 
-def test_movie_frames_and_stored_frames_render_alike(device, tmp_path):
+def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypatch):
     """A run with a MovieObserver writes an mp4 that reads back with one frame per rendered step and the
     frame size; every stored frame renders (render_result, `sph-warp render`) to the live image of its step."""
     cv2 = pytest.importorskip("cv2")
+    import sph_warp.movie as movie_module
     from sph_warp.movie import MovieObserver, render_result
     from sph_warp.render_cli import add_render_command, add_run_arguments, cmd_render, make_observers
     from sph_warp.simulation import Simulation
@@ -622,13 +623,25 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path):
                               "--image-size", "48x40", "--device", device])
     assert cmd_render(args) == 0
     same_image(cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB), movie.images[3])
-    # --grid-precision f16 reaches the renderer: the image of render_result with precision="f16"
+    # --grid-precision f16 reaches the grid: the render CLI's VolumeRenderer holds float16 sums, and its image is
+    # render_result's with precision="f16" (on the CPU, where the sums are reproducible, not the f32 one)
+    grids = []
+
+    class Recording(movie_module.VolumeRenderer):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            grids.append(self)
+
+    monkeypatch.setattr(movie_module, "VolumeRenderer", Recording)
     out16 = tmp_path / "last16.png"
     args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out16), "--resolution", "20",
                               "--image-size", "48x40", "--device", device, "--grid-precision", "f16"])
     assert cmd_render(args) == 0
-    same_image(cv2.cvtColor(cv2.imread(str(out16)), cv2.COLOR_BGR2RGB),
-               render_result(result.path, 3, "von_mises", device=device, precision="f16", **view))
+    assert len(grids) == 1 and grids[0].sums.dtype == wp.vec2h
+    img16 = cv2.cvtColor(cv2.imread(str(out16)), cv2.COLOR_BGR2RGB)
+    same_image(img16, render_result(result.path, 3, "von_mises", device=device, precision="f16", **view))
+    if wp.get_device(device).is_cpu:
+        assert not np.array_equal(img16, movie.images[3])
     assert "frames" in movie.summary() and movie.cost()[0] > 0.0
     # bad input: InputError naming the file and the key
     (tmp_path / "junk.h5").write_text("not hdf5")
@@ -654,8 +667,11 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path):
                                          "--every", "5", "--camera", "10,20,0.02"]), sim)
     assert len(obs) == 1 and obs[0].every_steps == 5 and obs[0].settings.field == "pressure"
     assert obs[0].settings.precision == "f32"
-    obs = make_observers(run.parse_args(["c.toml", "--movie", str(tmp_path / "m.mp4"), "--grid-precision", "f16"]), sim)
-    assert obs[0].settings.precision == "f16"
+    grids.clear()
+    with make_observers(run.parse_args(["c.toml", "--movie", str(tmp_path / "m16.mp4"), "--grid-precision", "f16"]),
+                        sim)[0] as obs16:
+        obs16(sim)  # one frame of the finished run
+    assert len(grids) == 1 and grids[0].sums.dtype == wp.vec2h and obs16.frame_size is not None
     assert make_observers(run.parse_args(["c.toml"]), sim) == []
     with pytest.raises(InputError, match="unknown field"):
         make_observers(run.parse_args(["c.toml", "--movie", "m.mp4", "--field", "stress"]), sim)
