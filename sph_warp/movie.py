@@ -16,6 +16,7 @@ frame 0 and the default colour ranges on the frame and the case, all of which th
 """
 
 import dataclasses
+import json
 import math
 import os
 import time as _time
@@ -97,6 +98,46 @@ class FrameSettings:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
         if self.precision not in GRID_PRECISIONS:
             raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {self.precision!r}")
+
+    def to_record(self):
+        """The settings as plain JSON values (a Camera as its eye, target, up [m] and fov [deg]); None when
+        one does not go into JSON (a callable opacity, say)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Camera):
+                v = {"eye": v.eye.tolist(), "target": v.target.tolist(), "up": v.up.tolist(), "fov": v.fov}
+            elif isinstance(v, np.ndarray):
+                v = v.tolist()
+            try:
+                out[f.name] = json.loads(json.dumps(v))
+            except (TypeError, ValueError):
+                return None
+        return out
+
+    @classmethod
+    def from_record(cls, record, where="view", key=None):
+        """FrameSettings from `to_record`'s dict (tuples back from lists); InputError naming `where` (a file)
+        and `key` for a record that does not make settings."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        if not isinstance(record, dict) or not set(record) <= names:
+            what = sorted(record) if isinstance(record, dict) else record
+            raise InputError(where, f"is not a stored view (got {what!r})", key=key)
+        kw = dict(record)
+        cam = kw.get("camera")
+        if isinstance(cam, dict):
+            kw["camera"] = Camera(cam["eye"], cam["target"], cam["up"], cam["fov"])
+        elif isinstance(cam, list):
+            kw["camera"] = tuple(cam)
+        for name in ("vrange", "background"):
+            if isinstance(kw.get(name), list):
+                kw[name] = tuple(kw[name])
+        if isinstance(kw.get("bounds"), list):
+            kw["bounds"] = tuple(tuple(b) for b in kw["bounds"])
+        try:
+            return cls(**kw)
+        except (TypeError, ValueError, KeyError) as e:
+            raise InputError(where, f"is not a usable view ({e})", key=key) from None
 
 
 def case_info(case=None, text=None):
@@ -373,6 +414,12 @@ class MovieObserver:
         """Number of frames written."""
         return len(self.steps)
 
+    def view_record(self):
+        """(name, settings) that Simulation.run stores in the result file's `views` attribute, so that
+        `render_result(..., view=name)` and `sph-warp render --view` render its frames as this movie does:
+        the movie's file name and FrameSettings.to_record() (None: not storable)."""
+        return os.path.basename(self.path), self.settings.to_record()
+
     def close(self):
         if self._writer is not None:
             self._writer.release()
@@ -406,21 +453,50 @@ class MovieObserver:
         return text
 
 
-def render_result(h5_path, frame=-1, field="von_mises", device=None, **settings):
+def stored_views(attrs, path):
+    """{movie name: settings record} of a result file's `views` attribute ({} when it has none)."""
+    text = attrs.get("views")
+    if text is None:
+        return {}
+    try:
+        views = json.loads(str(text))
+    except ValueError:
+        views = None
+    if not isinstance(views, dict):
+        raise InputError(path, "its views attribute is not a JSON object of stored views", key="views")
+    return views
+
+
+def render_result(h5_path, frame=-1, field=None, device=None, view=None, **settings):
     """Render stored frame `frame` (index into /frames; negative counts from the end) of a result file as
     the live MovieObserver with the same settings renders that step: (h, w, 3) uint8 RGB.
 
-    Keyword arguments are FrameSettings fields (the view is not stored in the result: pass the live run's,
-    `precision` included, to get its image). Raises InputError for an unreadable file, a missing frame or an
-    unknown or absent field."""
+    field: the field to render (None: the view's, else von_mises). view: None renders with `settings` (keyword
+    arguments, FrameSettings fields) over the defaults; a movie's file name takes the settings that
+    Simulation.run stored for that MovieObserver (the result's `views` attribute), `settings` overriding
+    them; True takes the only stored view. Raises InputError for an unreadable file, a missing frame or view,
+    or an unknown or absent field."""
     from .output import open_result
 
-    check_field(field)
-    s = FrameSettings(field=field, **settings)
     path = str(h5_path)
     with open_result(path) as f:
         frames = sorted(f["frames"])
         attrs = dict(f.attrs)
+        if view is not None:
+            views = stored_views(attrs, path)
+            names = ", ".join(sorted(views)) or "none"
+            if view is True:
+                if len(views) != 1:
+                    raise InputError(path, f"holds {len(views)} stored views ({names}); name one", key="views")
+                view = next(iter(views))
+            if view not in views:
+                raise InputError(path, f"has no stored view {view!r} (stored: {names})", key=f"views/{view}")
+            base = dataclasses.asdict(FrameSettings.from_record(views[view], path, f"views/{view}"))
+            field = field or base.pop("field")
+            base.pop("field", None)
+            settings = {**base, **settings}
+        field = check_field(field or "von_mises")
+        s = FrameSettings(field=field, **settings)
         if not frames:
             raise InputError(path, "the file holds no frames", key="frames")
         idx = int(frame) + (len(frames) if int(frame) < 0 else 0)

@@ -1,7 +1,7 @@
 """Command-line pieces of the renderer, wired into sph_warp.cli:
 
     sph-warp run CASE --movie out.mp4 --field von_mises [--every K] [--camera AZ,EL[,DIST]] ...
-    sph-warp render RESULT.h5 --frame N --out image.png [--field ...]
+    sph-warp render RESULT.h5 --frame N --out image.png [--view [MOVIE]] [--field ...]
 
 `add_run_arguments(run_parser)` adds the movie options to `run`; `make_observers(args, sim)` turns them into
 Simulation observers (call `close_observers` after the run); `add_render_command(subparsers)` and
@@ -22,22 +22,22 @@ DEFAULT_EVERY = 20
 
 
 def _add_view_arguments(p):
-    p.add_argument("--field", default="von_mises", help=f"field to render: {', '.join(FIELDS)} (default von_mises)")
+    p.add_argument("--field", default=None, help=f"field to render: {', '.join(FIELDS)} (default von_mises)")
     p.add_argument("--camera", default=None, metavar="AZ,EL[,DIST]",
                    help="orbit camera: azimuth and elevation [deg] about z, distance [m] (default 30,20, fitted)")
-    p.add_argument("--resolution", default="auto", metavar="N|auto",
+    p.add_argument("--resolution", default=None, metavar="N|auto",
                    help="grid nodes along the longest edge of the box around the bodies (default auto: two per "
                         "smoothing length, at most 512)")
-    p.add_argument("--image-size", default="640x480", metavar="WxH", help="rendered image [pixels] (default 640x480)")
+    p.add_argument("--image-size", default=None, metavar="WxH", help="rendered image [pixels] (default 640x480)")
     p.add_argument("--range", default=None, metavar="VMIN,VMAX",
                    help="colour range in the field's units (default: von Mises 0..yield stress, else per frame)")
-    p.add_argument("--bounds", default="follow", metavar="follow|fixed|X0,Y0,Z0,X1,Y1,Z1",
+    p.add_argument("--bounds", default=None, metavar="follow|fixed|X0,Y0,Z0,X1,Y1,Z1",
                    help="grid box: follow the particles (default), fixed at frame 0's box, or corners [m]")
-    p.add_argument("--shading", default="cell", choices=("cell", "central", "none"),
+    p.add_argument("--shading", default=None, choices=("cell", "central", "none"),
                    help="gradient shading: cell (the trilinear cell's own gradient, no extra memory reads; "
                         "default), central (central differences: smoother highlights, slower), none")
     p.add_argument("--no-shading", action="store_true", help="no gradient shading (same as --shading none)")
-    p.add_argument("--grid-precision", default="f32", choices=GRID_PRECISIONS,
+    p.add_argument("--grid-precision", default=None, choices=GRID_PRECISIONS,
                    help="precision of the render grid's sums: f32 (default) or f16 (half the memory and memory "
                         "traffic; values to a few 1e-3 of the range of the field's values)")
 
@@ -121,13 +121,38 @@ def parse_bounds(text):
     return (tuple(v[:3]), tuple(v[3:]))
 
 
-def _settings(args):
-    check_field(args.field)
-    res = parse_resolution(args.resolution)
-    w, h = parse_size(args.image_size)
-    return dict(resolution=res, width=w, height=h, camera=parse_camera(args.camera),
-                vrange=parse_range(args.range), bounds=parse_bounds(args.bounds),
-                shading="none" if args.no_shading else args.shading, precision=args.grid_precision)
+VIEW_DEFAULTS = {"field": "von_mises", "resolution": "auto", "image_size": "640x480", "bounds": "follow",
+                 "shading": "cell", "grid_precision": "f32"}
+"""The view options' defaults (argparse leaves them None, so that `render --view` can tell what was given)."""
+
+
+def _settings(args, given_only=False):
+    """FrameSettings keywords from the view options (`field` apart); only those given on the command line when
+    `given_only` (the rest then come from a stored view)."""
+    def opt(name):
+        v = getattr(args, name)
+        return VIEW_DEFAULTS.get(name) if v is None and not given_only else v
+
+    out = {}
+    if opt("resolution") is not None:
+        out["resolution"] = parse_resolution(opt("resolution"))
+    if opt("image_size") is not None:
+        out["width"], out["height"] = parse_size(opt("image_size"))
+    if args.camera is not None or not given_only:
+        out["camera"] = parse_camera(args.camera)
+    if args.range is not None or not given_only:
+        out["vrange"] = parse_range(args.range)
+    if opt("bounds") is not None:
+        out["bounds"] = parse_bounds(opt("bounds"))
+    if args.no_shading or opt("shading") is not None:
+        out["shading"] = "none" if args.no_shading else opt("shading")
+    if opt("grid_precision") is not None:
+        out["precision"] = opt("grid_precision")
+    return out
+
+
+def _field(args):
+    return check_field(args.field or VIEW_DEFAULTS["field"])
 
 
 def make_observers(args, sim):
@@ -145,7 +170,7 @@ def make_observers(args, sim):
         settings["camera"] = None
     if os.path.isdir(args.movie):
         raise InputError(args.movie, "is a folder; give the movie's file name", key="--movie")
-    return [MovieObserver(args.movie, field=args.field, every=every, fps=args.fps, **settings)]
+    return [MovieObserver(args.movie, field=_field(args), every=every, fps=args.fps, **settings)]
 
 
 def close_observers(observers, quiet=False):
@@ -165,6 +190,10 @@ def add_render_command(subparsers):
     r.add_argument("--frame", type=int, default=-1, help="frame index (default -1: the last)")
     r.add_argument("--out", required=True, help="image file (.png; other formats need opencv)")
     r.add_argument("--device", default=None, help="cpu | cuda:0 | ... (default: a GPU if present)")
+    r.add_argument("--view", nargs="?", const=True, default=None, metavar="MOVIE",
+                   help="render as the run's movie did: the view settings stored in the result for that movie "
+                        "(its file name; without one, the only stored movie); the view options given here "
+                        "override them")
     _add_view_arguments(r)
     return r
 
@@ -174,7 +203,9 @@ def cmd_render(args):
     from .movie import render_result
     from .render import write_image
 
-    settings = _settings(args)
+    view = getattr(args, "view", None)
+    settings = _settings(args, given_only=view is not None)
+    field = args.field if view is not None else _field(args)
     if not os.path.isfile(args.result):
         raise InputError(args.result, "no such file")
     out_dir = os.path.dirname(os.path.abspath(args.out))
@@ -191,8 +222,9 @@ def cmd_render(args):
         except Exception:
             names = ", ".join(d.alias for d in wp.get_devices())
             raise InputError("--device", f"unknown device {device!r}; available: {names}") from None
-    image = render_result(args.result, args.frame, args.field, device=device, **settings)
+    image = render_result(args.result, args.frame, field, device=device, view=view, **settings)
     write_image(args.out, image)
-    print(f"sph-warp: frame {args.frame} of {args.result} ({args.field}) -> {args.out}", file=sys.stderr)
+    what = field or ("the stored view's field" if view is True else f"the field of view {view}")
+    print(f"sph-warp: frame {args.frame} of {args.result} ({what}) -> {args.out}", file=sys.stderr)
     return EXIT_OK
 

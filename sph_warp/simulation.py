@@ -8,6 +8,7 @@ time step is chosen on the device. Observers (renderers, probes) are called ever
 simulation as argument. SIGINT (Ctrl-C) stops at the next synchronisation point after writing a checkpoint.
 """
 
+import json
 import math
 import os
 import signal
@@ -230,7 +231,12 @@ class Simulation:
             solver.restore_arrays(arrays)
             if checkpoint_every is None and ck_attrs.get("checkpoint_every", 0.0) > 0.0:
                 checkpoint_every = float(ck_attrs["checkpoint_every"])
-        writer = ResultWriter(path, self.case, self.model, self.device, attrs={"pipeline": self.pipeline.describe()},
+        attrs = {"pipeline": self.pipeline.describe()}
+        views = dict(o.view_record() for o in observers if hasattr(o, "view_record"))
+        views = {name: v for name, v in views.items() if v is not None}
+        if views:  # how the movies of this run render (render_result(..., view=name), `sph-warp render --view`)
+            attrs["views"] = json.dumps(views)
+        writer = ResultWriter(path, self.case, self.model, self.device, attrs=attrs,
                               resume_time=t_start if restart is not None else None,
                               probes={name: ids.shape[0] for name, ids in self.probes})
         if ck_attrs is not None and "impulse" in ck_attrs:

@@ -4,6 +4,7 @@ Small sizes: every test runs in seconds on the CPU backend (most of the time is 
 """
 
 import argparse
+import json
 import os
 
 import h5py
@@ -638,11 +639,29 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypat
                               "--image-size", "48x40", "--device", device, "--grid-precision", "f16"])
     assert cmd_render(args) == 0
     assert len(grids) == 1 and grids[0].sums.dtype == wp.vec2h
+    grid_dims = grids[0].dims
     img16 = cv2.cvtColor(cv2.imread(str(out16)), cv2.COLOR_BGR2RGB)
     same_image(img16, render_result(result.path, 3, "von_mises", device=device, precision="f16", **view))
     if wp.get_device(device).is_cpu:
         assert not np.array_equal(img16, movie.images[3])
     assert "frames" in movie.summary() and movie.cost()[0] > 0.0
+    # the run stored the movie's view: render_result(view=...) and `render --view` need no view options
+    with h5py.File(result.path) as f:
+        assert set(json.loads(f.attrs["views"])) == {"ball.mp4"}
+    for i, live in enumerate(movie.images):
+        same_image(render_result(result.path, i, view="ball.mp4", device=device), live)
+    same_image(render_result(result.path, 3, view=True, device=device), movie.images[3])
+    args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out), "--view", "--device", device])
+    assert cmd_render(args) == 0
+    same_image(cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB), movie.images[3])
+    grids.clear()  # an option given beside --view overrides the stored one
+    args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out16), "--view", "ball.mp4",
+                              "--grid-precision", "f16", "--device", device])
+    assert cmd_render(args) == 0
+    assert len(grids) == 1 and grids[0].sums.dtype == wp.vec2h and grids[0].dims == grid_dims
+    same_image(cv2.cvtColor(cv2.imread(str(out16)), cv2.COLOR_BGR2RGB), img16)
+    with pytest.raises(InputError, match="no stored view 'other.mp4'"):
+        render_result(result.path, 3, view="other.mp4")
     # bad input: InputError naming the file and the key
     (tmp_path / "junk.h5").write_text("not hdf5")
     bad = [([str(tmp_path / "missing.h5")], "no such file"),
@@ -675,6 +694,33 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypat
     assert make_observers(run.parse_args(["c.toml"]), sim) == []
     with pytest.raises(InputError, match="unknown field"):
         make_observers(run.parse_args(["c.toml", "--movie", "m.mp4", "--field", "stress"]), sim)
+
+
+def test_frame_settings_record_round_trip():
+    """A view goes into JSON and back (what Simulation.run stores for each movie); a record that is not one gets
+    an InputError naming where it came from."""
+    from sph_warp.movie import FrameSettings
+
+    cam = Camera.look_at((1.0, -2.0, 0.5), (0.0, 0.1, 0.0), fov=35.0)
+    for s in (FrameSettings(), FrameSettings(field="pressure", camera=cam, vrange=(-1e5, 2e5), precision="f16",
+                                             bounds=((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), shading="central",
+                                             opacity=np.linspace(0.0, 1.0, 8)),
+              FrameSettings(camera=(10.0, 20.0, None), resolution=64, width=32, height=24)):
+        back = FrameSettings.from_record(json.loads(json.dumps(s.to_record())))
+        for f in ("field", "resolution", "width", "height", "vrange", "precision", "bounds", "shading",
+                  "background", "step", "termination"):
+            assert getattr(back, f) == getattr(s, f), f
+        if isinstance(s.camera, Camera):
+            np.testing.assert_array_equal(back.camera.eye, cam.eye)
+            np.testing.assert_array_equal(back.camera.target, cam.target)
+            assert back.camera.fov == cam.fov
+        else:
+            assert back.camera == s.camera
+    assert FrameSettings(opacity=lambda v: v).to_record() is None
+    for bad in ({"zoom": 2}, {"precision": "f8"}, [1, 2]):
+        with pytest.raises(InputError) as e:
+            FrameSettings.from_record(bad, "r.h5", "views/m.mp4")
+        assert e.value.path == "r.h5" and e.value.key == "views/m.mp4"
 
 
 def test_png_encoder_round_trip():
