@@ -100,20 +100,19 @@ class FrameSettings:
             raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {self.precision!r}")
 
     def to_record(self):
-        """The settings as plain JSON values (a Camera as its eye, target, up [m] and fov [deg]); None when
-        one does not go into JSON (a callable opacity, say)."""
-        out = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, Camera):
-                v = {"eye": v.eye.tolist(), "target": v.target.tolist(), "up": v.up.tolist(), "fov": v.fov}
-            elif isinstance(v, np.ndarray):
-                v = v.tolist()
-            try:
-                out[f.name] = json.loads(json.dumps(v))
-            except (TypeError, ValueError):
-                return None
-        return out
+        """The settings as plain JSON values (a Camera as its eye, target, up [m] and fov [deg], numpy values as
+        numbers and lists); None when one does not go into strict JSON (a callable opacity, a NaN)."""
+        def plain(o):
+            if isinstance(o, Camera):
+                return {"eye": o.eye.tolist(), "target": o.target.tolist(), "up": o.up.tolist(), "fov": o.fov}
+            if isinstance(o, (np.ndarray, np.generic)):
+                return o.tolist()
+            raise TypeError(f"{type(o).__name__} is not JSON")
+
+        try:
+            return json.loads(json.dumps(dataclasses.asdict(self), default=plain, allow_nan=False))
+        except (TypeError, ValueError):
+            return None
 
     @classmethod
     def from_record(cls, record, where="view", key=None):
@@ -123,21 +122,44 @@ class FrameSettings:
         if not isinstance(record, dict) or not set(record) <= names:
             what = sorted(record) if isinstance(record, dict) else record
             raise InputError(where, f"is not a stored view (got {what!r})", key=key)
+
+        def numbers(v, n, what):
+            if not (isinstance(v, list) and len(v) == n and all(isinstance(a, (int, float)) for a in v)):
+                raise ValueError(f"{what} must be {n} numbers, got {v!r}")
+            return tuple(float(a) for a in v)
+
         kw = dict(record)
-        cam = kw.get("camera")
-        if isinstance(cam, dict):
-            kw["camera"] = Camera(cam["eye"], cam["target"], cam["up"], cam["fov"])
-        elif isinstance(cam, list):
-            kw["camera"] = tuple(cam)
-        for name in ("vrange", "background"):
-            if isinstance(kw.get(name), list):
-                kw[name] = tuple(kw[name])
-        if isinstance(kw.get("bounds"), list):
-            kw["bounds"] = tuple(tuple(b) for b in kw["bounds"])
         try:
-            return cls(**kw)
-        except (TypeError, ValueError, KeyError) as e:
-            raise InputError(where, f"is not a usable view ({e})", key=key) from None
+            cam = kw.get("camera")
+            if isinstance(cam, dict):
+                kw["camera"] = Camera(numbers(cam["eye"], 3, "camera eye"), numbers(cam["target"], 3, "camera target"),
+                                      numbers(cam["up"], 3, "camera up"), float(cam["fov"]))
+            elif cam is not None:
+                if not (isinstance(cam, list) and len(cam) in (2, 3)):
+                    raise ValueError(f"camera must be a camera or (azimuth, elevation[, distance]), got {cam!r}")
+                kw["camera"] = numbers(cam[:2], 2, "camera angles") + (
+                    (None if len(cam) < 3 or cam[2] is None else numbers(cam[2:], 1, "camera distance")[0]),)
+            if kw.get("vrange") is not None:
+                kw["vrange"] = numbers(kw["vrange"], 2, "vrange")
+                if not kw["vrange"][1] > kw["vrange"][0]:
+                    raise ValueError(f"vrange needs vmin < vmax, got {kw['vrange']}")
+            if "background" in kw:
+                kw["background"] = numbers(kw["background"], 3, "background")
+            if kw.get("bounds", "follow") not in ("follow", "fixed"):
+                b = kw["bounds"]
+                if not (isinstance(b, list) and len(b) == 2):
+                    raise ValueError(f"bounds must be follow, fixed or two corners, got {b!r}")
+                kw["bounds"] = (numbers(b[0], 3, "bounds corner"), numbers(b[1], 3, "bounds corner"))
+            for name in ("step", "termination", "margin", "extinction"):
+                if kw.get(name) is not None:
+                    kw[name] = float(kw[name])
+            s = cls(**kw)
+            tf = TransferFunction("viridis", 0.0, 1.0, extinction=s.extinction)  # (what FieldRenderer builds)
+            tf.set_colormap(s.cmap or FIELDS[s.field][1])
+            tf.set_opacity(s.opacity)
+            return s
+        except (TypeError, ValueError, KeyError, IndexError, InputError) as e:
+            raise InputError(where, f"is not a usable view ({getattr(e, 'message', e)})", key=key) from None
 
 
 def case_info(case=None, text=None):
@@ -241,6 +263,13 @@ class FieldRenderer:
         self.set_field(s.field)
         self.camera = self._camera(s.camera, np.asarray(x0, dtype=np.float64))
         self.last_render_s = 0.0
+        # what frame 0 fixed, for a stored view that renders as this one wherever it starts (MovieObserver)
+        self.resolved = {"resolution": res, "bounds": box if s.bounds == "fixed" else s.bounds}
+
+    def resolved_settings(self):
+        """FrameSettings as this renderer draws: the camera, the resolution and a 'fixed' box that frame 0
+        fixed made explicit (a render of another frame 0 then draws the same view)."""
+        return dataclasses.replace(self.settings, camera=self.camera, **self.resolved)
 
     def set_field(self, field):
         """Switch the field: its colour map, default opacity and label (takes effect at the next update)."""
@@ -417,8 +446,10 @@ class MovieObserver:
     def view_record(self):
         """(name, settings) that Simulation.run stores in the result file's `views` attribute, so that
         `render_result(..., view=name)` and `sph-warp render --view` render its frames as this movie does:
-        the movie's file name and FrameSettings.to_record() (None: not storable)."""
-        return os.path.basename(self.path), self.settings.to_record()
+        the movie's file name and the settings as drawn (after the first frame the camera, the resolution and
+        a 'fixed' box that it fixed; FrameSettings.to_record(), None when not storable)."""
+        s = self.settings if self._renderer is None else self._renderer.resolved_settings()
+        return os.path.basename(self.path), s.to_record()
 
     def close(self):
         if self._writer is not None:
@@ -459,7 +490,7 @@ def stored_views(attrs, path):
     if text is None:
         return {}
     try:
-        views = json.loads(str(text))
+        views = json.loads(text.decode() if isinstance(text, bytes) else str(text))
     except ValueError:
         views = None
     if not isinstance(views, dict):
@@ -484,7 +515,12 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
         attrs = dict(f.attrs)
         if view is not None:
             views = stored_views(attrs, path)
-            names = ", ".join(sorted(views)) or "none"
+            names = ", ".join(sorted(views))
+            if not views:
+                raise InputError(path, "has no stored views (its run made no movie, or an older sph-warp wrote it)",
+                                 key="views")
+            if view is not True and view not in views:
+                view = os.path.basename(str(view))  # a movie's path names it too
             if view is True:
                 if len(views) != 1:
                     raise InputError(path, f"holds {len(views)} stored views ({names}); name one", key="views")

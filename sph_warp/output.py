@@ -206,6 +206,9 @@ class ResultWriter:
             if self.n_walls and "walls/motion" in f:
                 self.motion = [list(r) for r in f["walls/motion"][:] if r[0] <= t * (1.0 + 1e-12)]
             self.attrs["created"] = f.attrs.get("created", self.attrs["created"])
+            if "views" in f.attrs:  # the movies' views of the run this one continues (Simulation._store_views)
+                v = f.attrs["views"]
+                self.attrs["views"] = v.decode() if isinstance(v, bytes) else str(v)
         except (KeyError, OSError) as e:
             raise InputError(self.path, f"is damaged ({e})") from None
         finally:

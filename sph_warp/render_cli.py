@@ -22,7 +22,8 @@ DEFAULT_EVERY = 20
 
 
 def _add_view_arguments(p):
-    p.add_argument("--field", default=None, help=f"field to render: {', '.join(FIELDS)} (default von_mises)")
+    p.add_argument("--field", default=None,
+                   help=f"field to render: {', '.join(FIELDS)} (default von_mises; with --view the movie's)")
     p.add_argument("--camera", default=None, metavar="AZ,EL[,DIST]",
                    help="orbit camera: azimuth and elevation [deg] about z, distance [m] (default 30,20, fitted)")
     p.add_argument("--resolution", default=None, metavar="N|auto",
@@ -192,8 +193,8 @@ def add_render_command(subparsers):
     r.add_argument("--device", default=None, help="cpu | cuda:0 | ... (default: a GPU if present)")
     r.add_argument("--view", nargs="?", const=True, default=None, metavar="MOVIE",
                    help="render as the run's movie did: the view settings stored in the result for that movie "
-                        "(its file name; without one, the only stored movie); the view options given here "
-                        "override them")
+                        "(its file name; without one, the only stored movie; put it after RESULT); the view "
+                        "options given here override them")
     _add_view_arguments(r)
     return r
 
@@ -205,7 +206,7 @@ def cmd_render(args):
 
     view = getattr(args, "view", None)
     settings = _settings(args, given_only=view is not None)
-    field = args.field if view is not None else _field(args)
+    field = _field(args) if view is None or args.field is not None else None
     if not os.path.isfile(args.result):
         raise InputError(args.result, "no such file")
     out_dir = os.path.dirname(os.path.abspath(args.out))

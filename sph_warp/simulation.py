@@ -206,6 +206,33 @@ class Simulation:
         return [e for e in out if e[0] > after + tol]
 
     # ------------------------------------------------------------------ running
+    @staticmethod
+    def _store_views(writer, observers):
+        """The result's `views` attribute: how each movie of this run (an observer with `view_record`, called
+        once) draws, by file name, added to those of the run a restart continues."""
+        try:
+            views = json.loads(writer.attrs.get("views", "{}"))
+        except ValueError:
+            views = None
+        if not isinstance(views, dict):
+            warnings.warn(f"{writer.path}: the stored views of the run continued here are unreadable; replaced")
+            views = {}
+        seen = set()
+        for o in observers:
+            if not hasattr(o, "view_record"):
+                continue
+            name, record = o.view_record()
+            if name in seen:
+                warnings.warn(f"two movies are named {name}: the result stores the view of the last one")
+            seen.add(name)
+            if record is None:
+                warnings.warn(f"the view of movie {name} does not go into JSON; `render --view` will not find it")
+                views.pop(name, None)
+            else:
+                views[name] = record
+        if views:
+            writer.attrs["views"] = json.dumps(views)
+
     def run(self, out_dir=".", quiet=False, observers=(), checkpoint_every=None, restart=None):
         """Run to end_time writing `<out_dir>/<case>.h5` (+ frames folder and XDMF).
 
@@ -231,12 +258,7 @@ class Simulation:
             solver.restore_arrays(arrays)
             if checkpoint_every is None and ck_attrs.get("checkpoint_every", 0.0) > 0.0:
                 checkpoint_every = float(ck_attrs["checkpoint_every"])
-        attrs = {"pipeline": self.pipeline.describe()}
-        views = dict(o.view_record() for o in observers if hasattr(o, "view_record"))
-        views = {name: v for name, v in views.items() if v is not None}
-        if views:  # how the movies of this run render (render_result(..., view=name), `sph-warp render --view`)
-            attrs["views"] = json.dumps(views)
-        writer = ResultWriter(path, self.case, self.model, self.device, attrs=attrs,
+        writer = ResultWriter(path, self.case, self.model, self.device, attrs={"pipeline": self.pipeline.describe()},
                               resume_time=t_start if restart is not None else None,
                               probes={name: ids.shape[0] for name, ids in self.probes})
         if ck_attrs is not None and "impulse" in ck_attrs:
@@ -259,6 +281,7 @@ class Simulation:
             e_start = e_end = diag["total"]
             for obs in observers:
                 obs(self)
+            self._store_views(writer, observers)
             steps_per_call = 64
             next_obs = {id(o): solver.step + o.every_steps if getattr(o, "every_steps", None) else None for o in observers}
             for t_event, is_frame, is_ckpt in self.schedule(checkpoint_every, after=t_start):

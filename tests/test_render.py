@@ -586,8 +586,10 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypat
     view = dict(resolution=20, width=48, height=40)
     sim = Simulation(parse_case(BALL, "ball.toml"), device=device)
     movie = MovieObserver(str(tmp_path / "ball.mp4"), field="von_mises", every=8, keep_frames=True, **view)
-    with movie:
-        result = sim.run(out_dir=str(tmp_path), quiet=True, observers=[movie])
+    side = MovieObserver(str(tmp_path / "side.mp4"), field="pressure", every=8, keep_frames=True, width=40, height=32,
+                         camera=(60.0, 10.0, None), shading="central", bounds="fixed")
+    with movie, side:
+        result = sim.run(out_dir=str(tmp_path), quiet=True, observers=[movie, side])
     assert movie.steps == [0, 8, 16, 24]
     w, h = movie.frame_size
     assert h == 40 and w == 48 + colorbar_width(40, "von_mises [Pa]")
@@ -645,15 +647,25 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypat
     if wp.get_device(device).is_cpu:
         assert not np.array_equal(img16, movie.images[3])
     assert "frames" in movie.summary() and movie.cost()[0] > 0.0
-    # the run stored the movie's view: render_result(view=...) and `render --view` need no view options
+    # the run stored each movie's view: render_result(view=...) and `render --view` need no view options
     with h5py.File(result.path) as f:
-        assert set(json.loads(f.attrs["views"])) == {"ball.mp4"}
-    for i, live in enumerate(movie.images):
-        same_image(render_result(result.path, i, view="ball.mp4", device=device), live)
-    same_image(render_result(result.path, 3, view=True, device=device), movie.images[3])
-    args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out), "--view", "--device", device])
+        assert set(json.loads(f.attrs["views"])) == {"ball.mp4", "side.mp4"}
+    for name, mv in (("ball.mp4", movie), ("side.mp4", side)):
+        for i, live in enumerate(mv.images):
+            same_image(render_result(result.path, i, view=name, device=device), live)
+    with pytest.raises(InputError, match="holds 2 stored views"):
+        render_result(result.path, 3, view=True)
+    args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out), "--view",
+                              str(tmp_path / "ball.mp4"), "--device", device])  # (a movie's path names it too)
     assert cmd_render(args) == 0
     same_image(cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB), movie.images[3])
+    for extra, kw in ((["--no-shading"], dict(shading="none")), (["--field", "rho"], dict(field="rho"))):
+        args = parser.parse_args(["render", result.path, "--frame", "2", "--out", str(out), "--view", "side.mp4",
+                                  *extra, "--device", device])
+        assert cmd_render(args) == 0
+        img = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
+        same_image(img, render_result(result.path, 2, view="side.mp4", device=device, **kw))
+        assert img.shape == side.images[2].shape and not np.array_equal(img, side.images[2])
     grids.clear()  # an option given beside --view overrides the stored one
     args = parser.parse_args(["render", result.path, "--frame", "3", "--out", str(out16), "--view", "ball.mp4",
                               "--grid-precision", "f16", "--device", device])
@@ -694,6 +706,20 @@ def test_movie_frames_and_stored_frames_render_alike(device, tmp_path, monkeypat
     assert make_observers(run.parse_args(["c.toml"]), sim) == []
     with pytest.raises(InputError, match="unknown field"):
         make_observers(run.parse_args(["c.toml", "--movie", "m.mp4", "--field", "stress"]), sim)
+    # bad stored views: InputError naming the file and the key, no image written
+    bad_out = tmp_path / "never.png"
+    for views, key in (("not json", "views"), ("{}", "views"),
+                       (json.dumps({"ball.mp4": {"camera": {"eye": [0, 0, 0]}}}), "views/ball.mp4"),
+                       (json.dumps({"ball.mp4": {"vrange": [2.0, 1.0]}}), "views/ball.mp4"),
+                       (json.dumps({"ball.mp4": {"field": "stress"}}), "views/ball.mp4")):
+        with h5py.File(result.path, "r+") as f:
+            f.attrs["views"] = views
+        args = parser.parse_args(["render", result.path, "--out", str(bad_out), "--view", "ball.mp4",
+                                  "--device", device])
+        with pytest.raises(InputError) as e:
+            cmd_render(args)
+        assert e.value.path == result.path and e.value.key == key, (views, e.value)
+        assert not bad_out.exists()
 
 
 def test_frame_settings_record_round_trip():
@@ -704,7 +730,7 @@ def test_frame_settings_record_round_trip():
     cam = Camera.look_at((1.0, -2.0, 0.5), (0.0, 0.1, 0.0), fov=35.0)
     for s in (FrameSettings(), FrameSettings(field="pressure", camera=cam, vrange=(-1e5, 2e5), precision="f16",
                                              bounds=((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), shading="central",
-                                             opacity=np.linspace(0.0, 1.0, 8)),
+                                             opacity=np.linspace(0.0, 1.0, 256), cmap="inferno", extinction=40.0),
               FrameSettings(camera=(10.0, 20.0, None), resolution=64, width=32, height=24)):
         back = FrameSettings.from_record(json.loads(json.dumps(s.to_record())))
         for f in ("field", "resolution", "width", "height", "vrange", "precision", "bounds", "shading",

@@ -1,5 +1,6 @@
 """Watchdog, checkpoint/restart, signals, damaged files (issue 6)."""
 
+import json
 import os
 import shutil
 import signal
@@ -14,6 +15,7 @@ import pytest
 from conftest import DEVICES
 from sph_warp import parse_case
 from sph_warp.cli import main
+from sph_warp.movie import FrameSettings
 from sph_warp.simulation import Simulation
 
 DEV = DEVICES[0]  # the CPU, unless the run is restricted to a GPU (SPH_WARP_TEST_DEVICES)
@@ -66,8 +68,17 @@ def test_restart_reproduces_uninterrupted_run(tmp_path, device):
     precision = "f64" if device == "cpu" else "f32"
     full = Simulation(impact(8.0e-6, precision), device=device).run(str(tmp_path / "full"), quiet=True,
                                                                    checkpoint_every=2.0e-6)
+    class Movie:  # an observer that stores its view, as MovieObserver does
+        every_steps = None
+
+        def __call__(self, sim):
+            pass
+
+        def view_record(self):
+            return "first.mp4", FrameSettings(field="pressure").to_record()
+
     half = Simulation(impact(4.0e-6, precision), device=device).run(str(tmp_path / "split"), quiet=True,
-                                                                   checkpoint_every=2.0e-6)
+                                                                   checkpoint_every=2.0e-6, observers=[Movie()])
     assert half.checkpoint and os.path.exists(half.checkpoint)
     with h5py.File(half.checkpoint) as f:
         assert f.attrs["time"] == pytest.approx(4.0e-6, rel=1e-12)
@@ -90,6 +101,7 @@ def test_restart_reproduces_uninterrupted_run(tmp_path, device):
     assert a["plastic_strain"].max() > 0.01
     with h5py.File(resumed.path) as f:
         assert f.attrs["status"] == "done"
+        assert json.loads(f.attrs["views"])["first.mp4"]["field"] == "pressure"  # kept for the frames before
         assert np.abs(f["walls/force"][:, 2]).max() > 0.0
 
 
