@@ -272,9 +272,19 @@ def _make_sampling(module, node=wp.vec2f):
                 scale = wp.max(wp.abs(lo), wp.abs(hi))
         return f0, scale
 
+    @wp.func(module=module)
+    def encoded_range(bounds: wp.array(dtype=wp.float32), vmin: float, inv_range: float):
+        """The transfer function's range (vmin, 1 / (vmax - vmin)) in the grid's encoding, so that `classify`
+        takes S0/S1 directly: (f - vmin) / range = (S0/S1 - vmin') / range' with f = f0 + scale S0/S1 (its
+        d(opacity)/dv then comes out per unit of S0/S1). A float32 grid (f0 = 0, scale = 1): unchanged."""
+        if wp.static(node == wp.vec2h):
+            f0, scale = decoding(bounds)
+            return (vmin - f0) / scale, inv_range * scale
+        return vmin, inv_range
+
     return SimpleNamespace(axis_cell=axis_cell, at=at, corners=corners, sample=sample, sample_grad=sample_grad,
                            sample_cell=sample_cell, sample_scalar=sample_scalar, classify=classify, to_u8=to_u8,
-                           decoding=decoding)
+                           decoding=decoding, encoded_range=encoded_range)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
@@ -804,11 +814,10 @@ def make_grid_kernels(module, node=wp.vec2f):
             if g[a] < -0.5 or g[a] > float(dims[a]) - 0.5:
                 inside = False
         if inside:
-            f0, scale = f.decoding(bounds)
+            vmin_e, inv_e = f.encoded_range(bounds, vmin, inv_range)
             s = f.sample(sums, g, dims)
             if s[1] > EPS:
-                # the transfer function's range in the grid's encoding: (f - vmin) / range = (S0/S1 - vmin') / range'
-                c, dop = f.classify(tf, s[0] / s[1], (vmin - f0) / scale, inv_range * scale)
+                c, dop = f.classify(tf, s[0] / s[1], vmin_e, inv_e)
                 cov = wp.min(s[1], 1.0)
                 rgb = cov * wp.vec3(c[0], c[1], c[2]) + (1.0 - cov) * background
         img[py, px, 0] = f.to_u8(rgb[0])
@@ -1048,15 +1057,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         py = (tile // tiles_x) * 4 + lane // 8
         if px >= width or py >= height:
             return
-        # the transfer function's range in the grid's encoding (f = f0 + scale S0/S1; a float32 grid: f0 = 0,
-        # scale = 1, nothing to do): classify then takes S0/S1 directly, and d(opacity)/d(S0/S1) comes out in
-        # those units
-        vmin_e = vmin
-        inv_e = inv_range
-        if wp.static(node == wp.vec2h):
-            f0, scale = f.decoding(bounds)
-            vmin_e = (vmin - f0) / scale
-            inv_e = inv_range * scale
+        vmin_e, inv_e = f.encoded_range(bounds, vmin, inv_range)  # (classify then takes S0/S1 directly)
         su = 2.0 * (float(px) + 0.5) / float(width) - 1.0
         sv = 1.0 - 2.0 * (float(py) + 0.5) / float(height)
         d = wp.normalize(fwd + su * right + sv * up)
