@@ -27,8 +27,8 @@ import warp as wp
 from .errors import InputError
 from .kernels.render import BIG
 from .kernels.smoothing import KERNELS
-from .render import (CHUNK, GRID_PRECISIONS, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate,
-                     box_around, shading_mode)
+from .render import (CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate, box_around,
+                     check_grid_precision, shading_mode)
 
 __all__ = ["FIELDS", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
            "default_range", "case_info", "check_field", "SAMPLE"]
@@ -96,8 +96,7 @@ class FrameSettings:
         self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
-        if self.precision not in GRID_PRECISIONS:
-            raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {self.precision!r}")
+        check_grid_precision(self.precision)
 
     def to_record(self):
         """The settings as plain JSON values (a Camera as its eye, target, up [m] and fov [deg], numpy values as
@@ -528,8 +527,8 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
             if view not in views:
                 raise InputError(path, f"has no stored view {view!r} (stored: {names})", key=f"views/{view}")
             base = dataclasses.asdict(FrameSettings.from_record(views[view], path, f"views/{view}"))
-            field = field or base.pop("field")
-            base.pop("field", None)
+            stored_field = base.pop("field")
+            field = field or stored_field
             settings = {**base, **settings}
         field = check_field(field or "von_mises")
         s = FrameSettings(field=field, **settings)

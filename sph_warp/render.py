@@ -36,6 +36,7 @@ __all__ = [
     "VolumeRenderer",
     "SHADING",
     "GRID_PRECISIONS",
+    "check_grid_precision",
     "shading_mode",
     "box_around",
     "Mesh",
@@ -364,6 +365,13 @@ def _grid_kernels(precision="f32"):
 GRID_PRECISIONS = tuple(GRID_NODES)
 """Precisions of the grid's sums: "f32", "f16" (see VolumeRenderer)."""
 
+
+def check_grid_precision(precision):
+    """`precision` if it is one of GRID_PRECISIONS, else ValueError."""
+    if precision not in GRID_PRECISIONS:
+        raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {precision!r}")
+    return precision
+
 SHADING = ("none", "cell", "central")
 """Gradient shading modes of the ray caster: off, the gradient of the trilinear cell (free of memory
 traffic; True means this), central differences (smoother, slower). See sph_warp.kernels.render."""
@@ -499,9 +507,7 @@ class VolumeRenderer:
     def __init__(self, lo, hi, resolution=128, device=None, dim=3, precision="f32"):
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
-        if precision not in GRID_PRECISIONS:
-            raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {precision!r}")
-        self.precision = precision
+        self.precision = check_grid_precision(precision)
         self.dim = dim
         self.device = wp.get_device(device)
         self.resolution = int(resolution)
