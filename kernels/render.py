@@ -915,8 +915,9 @@ def make_grid_kernels(module, node=wp.vec2f):
 
 
 # ---------------------------------------------------------------------------------------------------- ray caster
-def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
-    """The volume ray caster, with gradient shading and empty-space skipping compiled in or out.
+def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f, surface=False):
+    """The volume ray caster, with gradient shading and empty-space skipping compiled in or out, and a surface
+    style (`surface`) compiled in or out.
 
     One thread per pixel, threads grouped in 8 x 4 pixel tiles so a warp's rays stay close in the volume.
     Pinhole camera: the ray of pixel (px, py) (row 0 at the top) has direction
@@ -939,6 +940,17 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
     exact gradient of the trilinear interpolant, `sample_cell`): shading then costs arithmetic only, no
     memory traffic. "central" takes them from central differences (`sample_grad`, 24 more nodes per shaded
     sample): smoother highlights across cell faces, about 4x the memory reads where the volume shows.
+
+    `surface`: the bodies drawn as opaque surfaces coloured by the field (the transfer function's opacity is
+    ignored). The extinction becomes `extinction` * ramp(S1), ramp rising from 0 at S1 = 0.35 to 1 at 0.65, so
+    with an extinction of several per voxel a ray stops within about a voxel of the S1 = 1/2 level set, where
+    the Shepard sum has fallen to half its interior value: half a particle spacing outside the outermost
+    particles, the body's edge. The colour is the field there, lit by a key light from the upper left of the
+    view (`ldir`) and a weaker headlight, the normal being -grad S1 (outward). Walls (`n_walls` planes given
+    as point, unit normal and two unit tangents in `walls`, 4 entries each) are drawn as opaque
+    grey checkerboards of `wall_cell` [m] squares seen from the particles' side, fading into the background
+    over `wall_reach` [m] from the wall's point: a ray ends at the first wall it meets, and the wall's colour
+    replaces the background there.
     """
     if shading not in ("none", "cell", "central"):
         raise ValueError(f"shading must be 'none', 'cell' or 'central', got {shading!r}")
@@ -978,6 +990,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         extinction: float,
         step: float,
         light: wp.vec4,
+        ldir: wp.vec3,
         col: wp.vec3,
         A: float,
     ):
@@ -990,7 +1003,29 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         else:
             s = f.sample(sums, g, dims)
         den = s[1]
-        if den > EPS:
+        if wp.static(surface):
+            ramp = wp.clamp((den - 0.35) / 0.3, 0.0, 1.0)
+            if ramp > 0.0:
+                c, dop = f.classify(tf, s[0] / den, vmin, inv_range)
+                alpha = 1.0 - wp.exp(-extinction * ramp * step)
+                rgb = wp.vec3(c[0], c[1], c[2])
+                if wp.static(lit):
+                    if wp.static(central):
+                        s2, gx, gy, gz = f.sample_grad(sums, g, dims)
+                    gden = wp.vec3(gx[1], gy[1], gz[1])
+                    gl = wp.length(gden)
+                    if gl > 1.0e-6:
+                        nrm = -gden / gl  # outward: the Shepard sum falls across the surface
+                        key = wp.max(wp.dot(nrm, ldir), 0.0)
+                        head = wp.abs(wp.dot(nrm, d))
+                        hv = wp.normalize(ldir - d)
+                        spec = light[2] * wp.pow(wp.max(wp.dot(nrm, hv), 0.0), light[3])
+                        rgb = rgb * (light[0] + light[1] * (0.75 * key + 0.35 * head)) + wp.vec3(spec)
+                        rgb = wp.min(rgb, wp.vec3(1.0))
+                wgt = (1.0 - A) * alpha
+                col = col + wgt * rgb
+                A = A + wgt
+        elif den > EPS:
             v = s[0] / den
             c, dop = f.classify(tf, v, vmin, inv_range)
             cov = wp.min(den, 1.0)
@@ -1046,6 +1081,10 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
         termination: float,
         background: wp.vec3,
         light: wp.vec4,
+        walls: wp.array(dtype=wp.vec3),
+        n_walls: int,
+        wall_cell: float,
+        wall_reach: float,
         # outputs
         img: wp.array3d(dtype=wp.uint8),
     ):
@@ -1075,6 +1114,32 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
                 t_out = wp.min(t_out, wp.max(ta, tb))
             elif o[a] < 0.0 or o[a] > n_hi:
                 t_out = -1.0
+        ldir = d
+        bg = background
+        if wp.static(surface):
+            # key light from the upper left of the view, fixed to the camera
+            ldir = wp.normalize(-wp.normalize(fwd) + 0.7 * wp.normalize(up) - 0.45 * wp.normalize(right))
+            t_wall = float(BIG)
+            w_hit = int(-1)
+            for w in range(n_walls):
+                nw = walls[4 * w + 1]
+                dn = wp.dot(d, nw)
+                if dn < -1.0e-6:  # the ray meets the wall's particle side
+                    tw = wp.dot(walls[4 * w] - eye, nw) / dn
+                    if tw > 0.0 and tw < t_wall:
+                        t_wall = tw
+                        w_hit = w
+            if w_hit >= 0:
+                t_out = wp.min(t_out, t_wall)  # (t in metres: the grid coordinate is o + dg t)
+                q = eye + t_wall * d - walls[4 * w_hit]
+                ca = int(wp.floor(wp.dot(q, walls[4 * w_hit + 2]) / wall_cell))
+                cb = int(wp.floor(wp.dot(q, walls[4 * w_hit + 3]) / wall_cell))
+                shade = float(0.62)
+                if (ca + cb) % 2 != 0:
+                    shade = 0.5
+                lw = 0.45 + 0.55 * wp.abs(wp.dot(walls[4 * w_hit + 1], ldir))
+                fade = wp.exp(-wp.dot(q, q) / (wall_reach * wall_reach))
+                bg = background + fade * (wp.vec3(shade * lw, shade * lw, shade * lw * 1.04) - background)
         col = wp.vec3(0.0)
         A = float(0.0)
         if t_out > t_in:
@@ -1097,7 +1162,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
                         ts = t_in + (float(k) + 0.5) * step
                         while ts < t_end and A < termination:
                             col, A = composite(sums, dims, o + dg * ts, d, tf, vmin_e, inv_e, extinction, step,
-                                               light, col, A)
+                                               light, ldir, col, A)
                             k += 1
                             ts = t_in + (float(k) + 0.5) * step
                     else:
@@ -1124,10 +1189,10 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f):
                 ts = t_in + 0.5 * step
                 while ts < t_out and A < termination:
                     col, A = composite(sums, dims, o + dg * ts, d, tf, vmin_e, inv_e, extinction, step, light,
-                                       col, A)
+                                       ldir, col, A)
                     k += 1
                     ts = t_in + (float(k) + 0.5) * step
-        rgb = col + (1.0 - A) * background
+        rgb = col + (1.0 - A) * bg
         img[py, px, 0] = f.to_u8(rgb[0])
         img[py, px, 1] = f.to_u8(rgb[1])
         img[py, px, 2] = f.to_u8(rgb[2])

@@ -30,8 +30,8 @@ from .kernels.smoothing import KERNELS
 from .render import (CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_kernels, annotate, box_around,
                      check_grid_precision, shading_mode)
 
-__all__ = ["FIELDS", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
-           "default_range", "case_info", "check_field", "SAMPLE"]
+__all__ = ["FIELDS", "VIEW_STYLES", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
+           "default_range", "case_info", "check_field", "impact_direction", "impact_view", "slice_plane", "SAMPLE"]
 
 # name -> (unit, colour map)
 FIELDS = {
@@ -70,6 +70,16 @@ class FrameSettings:
     bounds: 'follow' (each frame's particle box grown by `margin` times its size plus 2h), 'fixed' (frame
         0's box, grown the same way) or ((x, y, z), (x, y, z)) [m].
     background: RGB in [0, 1]. colorbar, timestamp: annotations.
+    style (3D): "surface" (default: the bodies' surfaces, opaque, coloured by the field, and the case's walls
+        as checkerboards), "volume" (the field as a translucent volume through the bodies) or "slice" (the
+        field on a plane through the bodies). 2D frames are always the plane itself.
+    slice: the plane of the slice style, an axis "x" | "y" | "z" or (axis, position [m]); None: the axis
+        closest to the camera's line of sight, through the centre of the grid box.
+    walls: draw the case's walls (surface style).
+
+    Without a camera the view looks across the impact (see `impact_direction`): from the side, 15 degrees
+    above the plane of the motion, with the motion running left to right, or from the front, 12 degrees up,
+    for a body that moves vertically.
     """
 
     field: str = "von_mises"
@@ -90,9 +100,15 @@ class FrameSettings:
     background: tuple = (0.08, 0.08, 0.1)
     colorbar: bool = True
     timestamp: bool = True
+    style: str = "surface"
+    slice: object = None
+    walls: bool = True
 
     def __post_init__(self):
         check_field(self.field)
+        if self.style not in VIEW_STYLES:
+            raise ValueError(f"style must be one of {', '.join(VIEW_STYLES)}, got {self.style!r}")
+        self.slice = slice_plane(self.slice)
         self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
@@ -128,6 +144,7 @@ class FrameSettings:
             return tuple(float(a) for a in v)
 
         kw = dict(record)
+        kw.setdefault("style", "volume")  # views stored before the surface style drew volumes
         try:
             cam = kw.get("camera")
             if isinstance(cam, dict):
@@ -161,23 +178,88 @@ class FrameSettings:
             raise InputError(where, f"is not a usable view ({getattr(e, 'message', e)})", key=key) from None
 
 
+VIEW_STYLES = ("surface", "volume", "slice")
+"""How a 3D frame is drawn (FrameSettings.style)."""
+
+
+def slice_plane(plane):
+    """(axis, position [m] or None) of a slice setting ("x", ("y", 0.01), "z,0.002"), None for None;
+    ValueError otherwise."""
+    if plane is None:
+        return None
+    if isinstance(plane, str):
+        parts = plane.split(",")
+        plane = (parts[0].strip(), float(parts[1])) if len(parts) == 2 else (parts[0].strip(), None)
+    if isinstance(plane, (list, tuple)) and len(plane) == 2 and plane[0] in ("x", "y", "z"):
+        pos = plane[1]
+        if pos is not None and not (isinstance(pos, (int, float, np.floating)) and math.isfinite(float(pos))):
+            raise ValueError(f"slice position must be a number [m], got {pos!r}")
+        return (plane[0], None if pos is None else float(pos))
+    raise ValueError(f"slice must be x, y or z, optionally with a position [m] (e.g. 'y,0.01'), got {plane!r}")
+
+
+def _vec(v):
+    try:
+        a = [float(c) for c in v]
+    except (TypeError, ValueError):
+        return None
+    return np.array((a + [0.0] * 3)[:3]) if len(a) in (2, 3) else None
+
+
 def case_info(case=None, text=None):
-    """What the default ranges need from a case: {'yields': yield stresses [Pa], 'n_materials': count}, from a
-    Case or from its TOML text (as stored in a result file; read without validation, so a case whose files
-    moved still gives the same defaults)."""
+    """What the default ranges and view need from a case, from a Case or from its TOML text (as stored in a
+    result file; read without validation, so a case whose files moved still gives the same defaults):
+    {'yields': yield stresses [Pa], 'n_materials': count, 'walls': [(point [m], unit normal)],
+    'impact': unit direction of the impact or None (see impact_direction)}."""
     if case is not None:
         mats = list(case.materials.values())
+        walls, bodies = case.walls, case.bodies
     elif text is not None:
         import tomllib
 
         try:
-            mats = list(tomllib.loads(str(text)).get("materials", {}).values())
+            doc = tomllib.loads(str(text))
         except tomllib.TOMLDecodeError:
-            mats = []
+            doc = {}
+        mats = list(doc.get("materials", {}).values()) if isinstance(doc.get("materials"), dict) else []
+        walls = doc.get("walls", []) if isinstance(doc.get("walls"), list) else []
+        bodies = doc.get("bodies", []) if isinstance(doc.get("bodies"), list) else []
     else:
-        return {"yields": [], "n_materials": None}
+        return {"yields": [], "n_materials": None, "walls": [], "impact": None}
     yields = [float(m["yield_stress"]) for m in mats if isinstance(m, dict) and m.get("yield_stress")]
-    return {"yields": yields, "n_materials": len(mats) or None}
+    wl = []
+    for w in walls:
+        p, n = (_vec(w.get("point")), _vec(w.get("normal"))) if isinstance(w, dict) else (None, None)
+        if p is not None and n is not None and np.linalg.norm(n) > 0.0:
+            wl.append((p, n / np.linalg.norm(n)))
+    vel = [_vec(b.get("velocity", (0.0, 0.0, 0.0))) for b in bodies if isinstance(b, dict)]
+    return {"yields": yields, "n_materials": len(mats) or None, "walls": wl,
+            "impact": impact_direction([v for v in vel if v is not None], wl)}
+
+
+def impact_direction(velocities, walls):
+    """Unit direction of a scene's impact: that of the fastest body's initial velocity [m/s], or against the
+    first wall's normal when nothing moves (a moving wall); None for a scene at rest without walls."""
+    fast = max(velocities, key=lambda v: float(np.linalg.norm(v)), default=None)
+    if fast is not None and np.linalg.norm(fast) > 0.0:
+        return fast / np.linalg.norm(fast)
+    if walls:
+        return -walls[0][1]
+    return None
+
+
+def impact_view(direction):
+    """(azimuth, elevation) [deg] of the orbit camera (about z) that looks across `direction` (unit, or None
+    for the default 30, 20): motion left to right seen from 15 degrees up; a vertical motion from the front
+    (-y side), 12 degrees up."""
+    if direction is None:
+        return 30.0, 20.0
+    u = np.asarray(direction, dtype=np.float64)
+    horiz = np.array([u[0], u[1], 0.0])
+    if np.linalg.norm(horiz) < 0.6 * np.linalg.norm(u):
+        return -90.0, 12.0
+    e = np.cross(horiz / np.linalg.norm(horiz), [0.0, 0.0, 1.0])  # eye side: the motion runs to the right
+    return math.degrees(math.atan2(e[1], e[0])), 15.0
 
 
 SAMPLE = 4096
@@ -261,6 +343,8 @@ class FieldRenderer:
         self.tf = TransferFunction("viridis", 0.0, 1.0, extinction=s.extinction)
         self.set_field(s.field)
         self.camera = self._camera(s.camera, np.asarray(x0, dtype=np.float64))
+        self.walls = [(np.array(p, dtype=np.float64), np.array(n, dtype=np.float64))
+                      for p, n in ((self.info or {}).get("walls") or [])] if s.walls else []
         self.last_render_s = 0.0
         # what frame 0 fixed, for a stored view that renders as this one wherever it starts (MovieObserver)
         self.resolved = {"resolution": res, "bounds": box if s.bounds == "fixed" else s.bounds}
@@ -276,6 +360,8 @@ class FieldRenderer:
         s.field = check_field(field, "field")
         self.unit, cmap = FIELDS[field]
         self.label = f"{field} [{self.unit}]"
+        if s.style != "volume" and cmap == "inferno" and not s.cmap:  # (its black end hides an opaque body)
+            cmap = "viridis"
         self.tf.set_colormap(s.cmap or cmap)
         self.tf.set_opacity(s.opacity)
         self.tf.label = self.label
@@ -285,7 +371,11 @@ class FieldRenderer:
         particles' bounding sphere about that centre (grown by 2h, the reach of the rendered bodies)."""
         if isinstance(cam, Camera):
             return cam
-        az, el, dist = (30.0, 20.0, None) if cam is None else (list(cam) + [None] * 3)[:3]
+        if cam is None:
+            az, el = impact_view((self.info or {}).get("impact"))
+            dist = None
+        else:
+            az, el, dist = (list(cam) + [None] * 3)[:3]
         lo, hi = x0.min(axis=0), x0.max(axis=0)
         radius = float(np.linalg.norm(x0 - 0.5 * (lo + hi), axis=1).max()) + 2.0 * self.h
         fit = Camera.fit(lo, hi, az, el, margin=1.1, radius=radius, aspect=self.settings.width / self.settings.height)
@@ -298,10 +388,14 @@ class FieldRenderer:
         wp.launch(kernel, dim=(n + CHUNK - 1) // CHUNK, inputs=[arr, n, CHUNK], outputs=[out], device=self.device)
         return out.numpy()
 
-    def update(self, x, values, volume):
+    def update(self, x, values, volume, wall_points=None):
         """Splat particle `values` at positions x [m] with volumes m/rho (Warp arrays on this device); moves
-        the grid box ('follow') and sets the colour range (`settings.vrange` or `default_range`)."""
+        the grid box ('follow') and sets the colour range (`settings.vrange` or `default_range`).
+        wall_points: the walls' current plane points [m] (n_walls, 3) when they move."""
         s = self.settings
+        if wall_points is not None and self.walls:
+            self.walls = [(np.array(p, dtype=np.float64).reshape(-1)[:3], n)
+                          for p, (_, n) in zip(np.asarray(wall_points, dtype=np.float64), self.walls)]
         real = getattr(x.dtype, "_wp_scalar_type_", x.dtype)
         k = _splat_kernels(self.kernel, self.dim, real, s.precision)
         r = self.renderer
@@ -330,18 +424,27 @@ class FieldRenderer:
         simulated time `time` [s]: ray cast in 3D, the z = 0 plane in 2D."""
         s = self.settings
         r = self.renderer
-        if self.dim == 3:
+        if self.dim == 3 and s.style == "slice":
+            axis, pos = s.slice or (self.slice_axis(), None)
+            img = r.slice_device(axis, pos, self.tf, s.width, s.height, background=s.background).numpy()
+        elif self.dim == 3:
             img = r.render(self.camera, self.tf, s.width, s.height, shading=s.shading, step=s.step,
-                           termination=s.termination, background=s.background).numpy()
+                           termination=s.termination, background=s.background, style=s.style,
+                           walls=self.walls).numpy()
         else:
             img = r.slice_device("z", 0.0, self.tf, s.width, s.height, background=s.background).numpy()
         return annotate(img, self.tf if s.colorbar else None, time if s.timestamp else None, self.label,
                         s.background)
 
-    def frame(self, x, values, volume, time=None):
-        """update(x, values, volume) then render(time); `last_render_s` records its wall time [s]."""
+    def slice_axis(self):
+        """The axis ("x", "y" or "z") closest to the camera's line of sight: the slice style's default plane."""
+        fwd = self.camera.basis()[0]
+        return "xyz"[int(np.argmax(np.abs(fwd)))]
+
+    def frame(self, x, values, volume, time=None, wall_points=None):
+        """update(x, values, volume, wall_points) then render(time); `last_render_s` records its wall time [s]."""
         t0 = _time.perf_counter()
-        self.update(x, values, volume)
+        self.update(x, values, volume, wall_points)
         out = self.render(time)
         self.last_render_s = _time.perf_counter() - t0
         return out
@@ -411,7 +514,8 @@ class MovieObserver:
         if self._t_first is None:
             self._t_first = t0
         x, values, vol = sim_fields(sim, self.settings.field, self._scratch)
-        rgb = self._renderer.frame(x, values, vol, sim.time)
+        walls = sim.solver.wall_p.numpy()[: sim.model.n_walls] if sim.model.n_walls else None
+        rgb = self._renderer.frame(x, values, vol, sim.time, walls)
         if self._writer is None:
             h, w = rgb.shape[:2]
             self.frame_size = (w, h)
@@ -554,6 +658,11 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
             values = g[field][:]
             t = float(g.attrs.get("time", 0.0))
             x0 = f["frames"][frames[0]]["x"][:]
+            wall_points = None
+            if "walls/motion" in f and len(f["walls/motion"]):  # moving walls: their points at the frame's time
+                m = f["walls/motion"][:]
+                row = m[min(int(np.searchsorted(m[:, 0], t * (1.0 + 1e-12), side="right")) - 1, len(m) - 1)]
+                wall_points = row[1:].reshape(-1, 6)[:, :3] if t >= m[0, 0] else None
         except (KeyError, OSError) as e:
             raise InputError(path, f"cannot read frame {idx} ({e}); keep the index and its frames folder together",
                              key=f"frames/{name}") from None
@@ -576,4 +685,4 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
                                                      wp.array(rho.astype(npr), dtype=real, device=device)],
               outputs=[vol], device=device)
     fr = FieldRenderer(s, dim, h, kernel, x0, info, device)
-    return fr.frame(xa, va, vol, t)
+    return fr.frame(xa, va, vol, t, wall_points)

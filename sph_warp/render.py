@@ -35,7 +35,10 @@ __all__ = [
     "TransferFunction",
     "VolumeRenderer",
     "SHADING",
+    "STYLES",
     "GRID_PRECISIONS",
+    "nice_length",
+    "wall_table",
     "check_grid_precision",
     "shading_mode",
     "box_around",
@@ -372,6 +375,9 @@ def check_grid_precision(precision):
         raise ValueError(f"grid precision must be one of {', '.join(GRID_PRECISIONS)}, got {precision!r}")
     return precision
 
+STYLES = ("surface", "volume")
+"""Ray-cast styles: opaque body surfaces coloured by the field, or the field as a translucent volume."""
+
 SHADING = ("none", "cell", "central")
 """Gradient shading modes of the ray caster: off, the gradient of the trilinear cell (free of memory
 traffic; True means this), central differences (smoother, slower). See sph_warp.kernels.render."""
@@ -388,11 +394,38 @@ def shading_mode(shading):
     return shading
 
 
-def _raycast_kernel(shading, skip_empty, precision="f32"):
-    key = ("raycast", shading_mode(shading), bool(skip_empty), precision)
+def _raycast_kernel(shading, skip_empty, precision="f32", surface=False):
+    key = ("raycast", shading_mode(shading), bool(skip_empty), precision) + (("surface",) if surface else ())
     if key not in _CACHE:
-        _CACHE[key] = make_raycast_kernel(key[1], key[2], forward_module(_module_name(*key)), GRID_NODES[precision])
+        _CACHE[key] = make_raycast_kernel(key[1], key[2], forward_module(_module_name(*key)), GRID_NODES[precision],
+                                          surface=bool(surface))
     return _CACHE[key]
+
+
+def nice_length(length):
+    """The 1, 2 or 5 times a power of ten nearest to `length` [m] (from below), e.g. a wall's checker square."""
+    if not length > 0.0:
+        raise ValueError(f"length must be > 0 m, got {length}")
+    e = math.floor(math.log10(length))
+    m = length / 10.0**e
+    return (5.0 if m >= 5.0 else 2.0 if m >= 2.0 else 1.0) * 10.0**e
+
+
+def wall_table(walls, centre=None):
+    """Walls [(point [m], normal)] as the ray caster's table: point, unit normal and two unit tangents each;
+    with `centre` [m] the point is moved to the foot of the perpendicular from it (where the checkerboard is
+    anchored and from where it fades)."""
+    rows = []
+    for point, normal in walls or ():
+        n = _unit(np.asarray(normal, dtype=np.float64).reshape(3))
+        p = np.asarray(point, dtype=np.float64).reshape(3)
+        if centre is not None:
+            c = np.asarray(centre, dtype=np.float64).reshape(3)
+            p = c - float(np.dot(c - p, n)) * n
+        ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        t1 = _unit(ref - np.dot(ref, n) * n)
+        rows += [p, n, t1, np.cross(n, t1)]
+    return np.asarray(rows, dtype=np.float32).reshape(-1, 3)
 
 
 def _decoding(lo, hi):
@@ -519,6 +552,7 @@ class VolumeRenderer:
         self._tf_cache = {}
         self._scratch = {}
         self._side = None  # the side stream of the splat's memset (GPU)
+        self._opaque = None  # an all-opaque range table (the surface style's visibility)
         # the value bounds of the grid's encoding (f = f0 + scale S0/S1, see sph_warp.kernels.render): (0, 1) for
         # f32, so that S0/S1 is the value; an f16 splat computes them on the device (float32 [lo, hi])
         self.encoding_bounds = wp.array([0.0, 1.0], dtype=wp.float32, device=self.device)
@@ -776,7 +810,8 @@ class VolumeRenderer:
 
     # ------------------------------------------------------------------ rendering
     def render(self, camera, tf, width=512, height=512, shading=True, step=0.5, termination=0.99,
-               background=(0.0, 0.0, 0.0), skip_empty=True, light=(0.3, 0.7, 0.3, 24.0), out=None):
+               background=(0.0, 0.0, 0.0), skip_empty=True, light=(0.3, 0.7, 0.3, 24.0), out=None,
+               style="volume", walls=None, wall_cell=None):
         """Ray-cast the grid: returns a device array (height, width, 4) uint8 RGBA (`.numpy()` to fetch).
 
         Args:
@@ -790,15 +825,39 @@ class VolumeRenderer:
                 1 - termination per channel.
             background: RGB in [0, 1] behind the volume. skip_empty: empty-space skipping (exact).
             light: (ambient, diffuse, specular, shininess). out: an array to reuse.
+            style: "volume" (the transfer function's colour and opacity through the bodies) or "surface" (the
+                bodies' surfaces, opaque, coloured by the field where the Shepard sum is 1/2, i.e. at the
+                bodies' edges; the transfer function's opacity is ignored and `tf.extinction`, default 8 per
+                voxel, sets how sharp the surface is).
+            walls: planes [(point [m], normal)] drawn as checkerboards of `wall_cell` [m] squares (default: a
+                round length near 1/8 of the box's longest edge) that fade out about 1.2 box edges from the
+                box, surface style only.
         """
+        if style not in STYLES:
+            raise ValueError(f"style must be one of {', '.join(STYLES)}, got {style!r}")
+        surface = style == "surface"
         if self.dim != 3 or min(self.dims) < 2:
             raise ValueError("ray casting needs a 3D grid (at least 2 nodes on every axis); use slice() in 2D")
         if not step > 0.0:
             raise ValueError(f"step must be > 0 voxels, got {step}")
         width, height = int(width), int(height)
         table, rmax, key = self._tf_device(tf)
+        if surface:  # every macro cell that holds material may show (the table's opacity is not used)
+            if self._opaque is None:
+                self._opaque = wp.array(np.ones((tf.size, tf.size), dtype=np.float32), device=self.device)
+            rmax, key = self._opaque, ("opaque", tf.size)
         vis = self._visibility(tf, rmax, key) if skip_empty else self.visible
-        kernel = _raycast_kernel(shading, skip_empty, self.precision)
+        kernel = _raycast_kernel(shading, skip_empty, self.precision, surface)
+        longest = float(np.max(self.hi - self.lo))
+        if surface and walls:
+            wt = wall_table(walls, self.center)
+            cell = wall_cell or nice_length(longest / 8.0)
+        else:
+            wt, cell = np.zeros((4, 3), dtype=np.float32), 1.0
+        n_walls = len(wt) // 4 if surface and walls else 0
+        wt = wp.array(wt, dtype=wp.vec3, device=self.device)
+        extinction = float(tf.extinction if tf.extinction is not None else 8.0 / self.dx) if surface else \
+            float(self._extinction(tf))
         eye, fwd, right, up = camera.kernel_args(width, height)
         if out is None:
             out = wp.empty((height, width, 4), dtype=wp.uint8, device=self.device)
@@ -811,8 +870,9 @@ class VolumeRenderer:
             dim=tiles * 32,
             inputs=[self.sums, self.encoding_bounds, vis, dims, mdims, wp.vec3(*map(float, self.lo)),
                     float(1.0 / self.dx), table, float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)),
-                    float(self._extinction(tf)), eye, fwd, right, up, width, height, float(step * self.dx),
-                    float(termination), wp.vec3(*map(float, background)), wp.vec4(*map(float, light))],
+                    extinction, eye, fwd, right, up, width, height, float(step * self.dx),
+                    float(termination), wp.vec3(*map(float, background)), wp.vec4(*map(float, light)),
+                    wt, n_walls, float(cell), 1.2 * longest],
             outputs=[out],
             device=self.device,
         )

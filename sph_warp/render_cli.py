@@ -1,7 +1,7 @@
 """Command-line pieces of the renderer, wired into sph_warp.cli:
 
-    sph-warp run CASE --movie out.mp4 --field von_mises [--every K] [--camera AZ,EL[,DIST]] ...
-    sph-warp render RESULT.h5 --frame N --out image.png [--view [MOVIE]] [--field ...]
+    sph-warp run CASE --movie out.mp4 --field von_mises [--every K] [--style surface|volume|slice] ...
+    sph-warp render RESULT.h5 --frame N --out image.png [--view [MOVIE]] [--field ...] [--slice y]
 
 `add_run_arguments(run_parser)` adds the movie options to `run`; `make_observers(args, sim)` turns them into
 Simulation observers (call `close_observers` after the run); `add_render_command(subparsers)` and
@@ -16,7 +16,7 @@ from .movie import FIELDS, MovieObserver, check_field
 from .render import GRID_PRECISIONS
 
 __all__ = ["add_run_arguments", "make_observers", "close_observers", "add_render_command", "cmd_render",
-           "parse_camera", "parse_size", "parse_range", "parse_bounds", "parse_resolution"]
+           "parse_camera", "parse_size", "parse_range", "parse_bounds", "parse_resolution", "parse_slice"]
 
 DEFAULT_EVERY = 20
 
@@ -25,8 +25,15 @@ def _add_view_arguments(p, render=False):
     p.add_argument("--field", default=None,
                    help=f"field to render: {', '.join(FIELDS)} (default von_mises"
                         + ("; with --view the movie's)" if render else ")"))
+    p.add_argument("--style", default=None, choices=("surface", "volume", "slice"),
+                   help="3D frames: surface (default: the bodies' surfaces coloured by the field, and the walls), "
+                        "volume (the field as a translucent volume) or slice (the field on a plane, see --slice)")
+    p.add_argument("--slice", default=None, metavar="AXIS[,POS]",
+                   help="the plane of --style slice: x, y or z, at POS [m] (default: the axis nearest the line of "
+                        "sight, through the middle of the bodies); implies --style slice")
     p.add_argument("--camera", default=None, metavar="AZ,EL[,DIST]",
-                   help="orbit camera: azimuth and elevation [deg] about z, distance [m] (default 30,20, fitted)")
+                   help="orbit camera: azimuth and elevation [deg] about z, distance [m] (default: across the "
+                        "impact direction, fitted to the bodies)")
     p.add_argument("--resolution", default=None, metavar="N|auto",
                    help="grid nodes along the longest edge of the box around the bodies (default auto: two per "
                         "smoothing length, at most 512)")
@@ -125,7 +132,7 @@ def parse_bounds(text):
 
 
 VIEW_DEFAULTS = {"field": "von_mises", "resolution": "auto", "image_size": "640x480", "bounds": "follow",
-                 "shading": "cell", "grid_precision": "f32"}
+                 "shading": "cell", "grid_precision": "f32", "style": "surface"}
 """The view options' defaults (argparse leaves them None, so that `render --view` can tell what was given)."""
 
 
@@ -151,7 +158,24 @@ def _settings(args, given_only=False):
         out["shading"] = "none" if args.no_shading else opt("shading")
     if opt("grid_precision") is not None:
         out["precision"] = opt("grid_precision")
+    if args.slice is not None:
+        out["slice"] = parse_slice(args.slice)
+        out["style"] = "slice"
+        if args.style not in (None, "slice"):
+            raise InputError("--slice", f"draws a slice; it cannot go with --style {args.style}")
+    elif opt("style") is not None:
+        out["style"] = opt("style")
     return out
+
+
+def parse_slice(text):
+    """'AXIS' or 'AXIS,POS' -> (axis, position [m] or None)."""
+    from .movie import slice_plane
+
+    try:
+        return slice_plane(str(text))
+    except ValueError as e:
+        raise InputError("--slice", str(e)) from None
 
 
 def _field(args):

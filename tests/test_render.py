@@ -767,3 +767,102 @@ def test_core_imports_without_optional_packages():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
                          env=dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))))
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+# ---------------------------------------------------------------------------------------------------- surface style
+def _graded_sphere(res, device, value=0.5, center=(0.0, 0.0, 0.0)):
+    """A renderer holding a uniform `value` with a coverage falling linearly from 1 to 0 across r = R (the
+    Shepard sum of a body: 1/2 at its edge)."""
+    c = np.asarray(center, dtype=np.float64)
+    r = VolumeRenderer(c - 1.5 * R, c + 1.5 * R, resolution=res, device=device)
+    dist = np.linalg.norm(r.node_positions() - c, axis=-1)
+    cov = np.clip(0.5 + (R - dist) / (0.3 * R), 0.0, 1.0)
+    r.load_volume(np.full(r.shape, value), cov)
+    return r
+
+
+def test_surface_style_draws_the_half_coverage_surface_in_the_field_colour(device):
+    """The surface style shows the body where its Shepard sum is 1/2: every pixel whose ray passes the sphere's
+    edge r = R closer than a voxel is opaque, every one that misses it by more than a voxel shows the background;
+    unshaded, an opaque pixel has the transfer function's colour of the value (to the termination's 1 %)."""
+    r = _graded_sphere(64, device)
+    tf = TransferFunction("viridis", 0.0, 1.0, opacity=0.0)  # the table's opacity is ignored
+    cam = Camera.orbit((0.0, 0.0, 0.0), 30.0, 20.0, 6.0 * R)
+    img = r.render(cam, tf, 96, 96, shading=False, style="surface").numpy()
+    b = impact_parameters(cam, 96, 96)
+    alpha = img[..., 3]
+    assert np.all(alpha[b < R - r.dx] >= 250)
+    assert np.all(alpha[b > R + r.dx] == 0)
+    want = np.round(tf.rgba(0.5)[:3] * 255.0)
+    inner = img[b < 0.8 * R][:, :3].astype(float)
+    assert np.abs(inner - want).max() <= 0.01 * 255.0 + 1.0
+    # the volume style of the same grid with that transparent table shows nothing
+    assert r.render(cam, tf, 96, 96, shading=False).numpy()[..., 3].max() == 0
+
+
+def test_surface_walls_are_drawn_from_the_particle_side_and_fade(device):
+    """A wall below the sphere replaces the background where the rays meet it from its particle side, and
+    only there: with its normal turned away from the camera it is not drawn. Far from the body it fades into
+    the background."""
+    r = _graded_sphere(48, device)
+    tf = TransferFunction("viridis", 0.0, 1.0)
+    bg = (0.1, 0.1, 0.1)
+    cam = Camera.orbit((0.0, 0.0, 0.0), 0.0, 30.0, 6.0 * R)
+    floor = [((0.0, 0.0, -1.2 * R), (0.0, 0.0, 1.0))]
+    img = r.render(cam, tf, 64, 64, shading=True, style="surface", walls=floor, background=bg).numpy()
+    d = cam.rays(64, 64)
+    t = (-1.2 * R - cam.eye[2]) / d[..., 2]
+    hit = cam.eye + t[..., None] * d
+    near = (t > 0) & (np.linalg.norm(hit[..., :2], axis=-1) < 2.0 * R) & (impact_parameters(cam, 64, 64) > 1.2 * R)
+    assert near.sum() > 10
+    grey = img[near][:, :3].astype(float)
+    assert np.all(grey.min(axis=1) > 0.1 * 255.0 + 20.0)  # lit grey checker squares, not the dark background
+    flipped = [((0.0, 0.0, -1.2 * R), (0.0, 0.0, -1.0))]
+    img2 = r.render(cam, tf, 64, 64, shading=True, style="surface", walls=flipped, background=bg).numpy()
+    assert np.all(img2[near][:, :3] == round(0.1 * 255))
+    far = (t > 0) & (np.linalg.norm(hit[..., :2], axis=-1) > 8.0 * r.hi[0])
+    assert far.sum() > 10
+    assert np.abs(img[far][:, :3].astype(float) - 0.1 * 255.0).max() <= 3.0
+
+
+def test_view_looks_across_the_impact_and_slices_face_the_camera():
+    """Without a camera a frame looks across the impact: a body falling onto a floor from the front, a head
+    moving along +y from the +x side with the motion to the right; the slice style's plane is the one facing the
+    camera. Walls and the impact direction come from the case text a result file stores."""
+    from sph_warp.movie import FieldRenderer, FrameSettings, case_info, impact_view
+
+    text = """
+[materials.m]
+density = 1000.0
+[[bodies]]
+velocity = [0.0, 30.0, 0.0]
+[[walls]]
+point = [0.0, 0.1, 0.0]
+normal = [0.0, -2.0, 0.0]
+"""
+    info = case_info(text=text)
+    assert np.allclose(info["impact"], [0.0, 1.0, 0.0]) and np.allclose(info["walls"][0][1], [0.0, -1.0, 0.0])
+    assert impact_view((0.0, 0.0, -1.0)) == (-90.0, 12.0)
+    x0 = lattice_sphere(0.01, 2.0e-3)
+    fr = FieldRenderer(FrameSettings(style="slice"), 3, 2.6e-3, "cubic_spline", x0, info, "cpu")
+    fwd, right, up = fr.camera.basis()
+    assert np.allclose(right, [0.0, 1.0, 0.0], atol=1e-9) and up[2] > 0.9
+    assert fr.slice_axis() == "x"
+    assert case_info(text="[[walls]]\npoint = 1\n")["walls"] == []  # unreadable walls are not drawn
+
+
+def test_render_cli_style_and_slice_options(tmp_path):
+    """--slice implies the slice style and takes AXIS[,POS]; a bad axis or --slice beside another style exits 2."""
+    from sph_warp.render_cli import parse_slice, _settings
+
+    assert parse_slice("y") == ("y", None) and parse_slice("z,0.002") == ("z", 0.002)
+    with pytest.raises(InputError, match="--slice"):
+        parse_slice("w")
+    ns = argparse.Namespace(field=None, resolution=None, image_size=None, camera=None, range=None, bounds=None,
+                            shading=None, no_shading=False, grid_precision=None, style=None, slice="x,0.01")
+    assert _settings(ns)["style"] == "slice" and _settings(ns)["slice"] == ("x", 0.01)
+    ns.style = "volume"
+    with pytest.raises(InputError, match="cannot go with"):
+        _settings(ns)
+    ns.slice, ns.style = None, None
+    assert _settings(ns)["style"] == "surface"
