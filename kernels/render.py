@@ -801,11 +801,13 @@ def make_grid_kernels(module, node=wp.vec2f):
         vmin: float,
         inv_range: float,
         background: wp.vec3,
+        sharp: int,
         # outputs
         img: wp.array3d(dtype=wp.uint8),
     ):
         """Pixel (row py, column px) shows the field at grid coordinates g0 + px ga + py gb, its colour
-        blended with the background by the coverage min(S1, 1)."""
+        blended with the background by the coverage min(S1, 1), or with `sharp` by the surface style's ramp
+        of S1 from 0.35 to 0.65 (a crisp edge at the bodies' half-Shepard-sum surface)."""
         py, px = wp.tid()
         g = g0 + float(px) * ga + float(py) * gb
         rgb = background
@@ -819,6 +821,8 @@ def make_grid_kernels(module, node=wp.vec2f):
             if s[1] > EPS:
                 c, dop = f.classify(tf, s[0] / s[1], vmin_e, inv_e)
                 cov = wp.min(s[1], 1.0)
+                if sharp != 0:
+                    cov = wp.clamp((s[1] - 0.35) / 0.3, 0.0, 1.0)
                 rgb = cov * wp.vec3(c[0], c[1], c[2]) + (1.0 - cov) * background
         img[py, px, 0] = f.to_u8(rgb[0])
         img[py, px, 1] = f.to_u8(rgb[1])

@@ -17,13 +17,13 @@
 # # Quickstart: a ball hits a wall, rendered live
 #
 # We build a small case from an inline TOML text, run it in chunks with `sim.solver.advance`, and after every
-# chunk ray-cast a field of the particles on the device (`sph_warp.render`, seed 000 section 3.2): the
+# chunk ray-cast a field of the particles on the device (`sph_warp.render`, after Lu et al., section 3.2): the
 # particles' SPH sums are splatted onto a grid, the rays composite front to back through a transfer function,
 # and only the finished image comes back to the notebook.
 #
-# With `ipywidgets` installed the frame comes with controls for the field, the colour range, the opacity and
-# the camera (camera and transfer-function changes only re-cast the rays); without it the frame is simply
-# re-displayed. `SPH_WARP_NOTEBOOK_SMOKE=1` shrinks everything to a tiny size (CI runs every notebook so).
+# With `ipywidgets` installed the frame comes with controls for the field, the colour range, the style (the
+# body's surface, a translucent volume or a slice), the volume's opacity and the camera (camera and
+# transfer-function changes only re-cast the rays); without it the frame is simply re-displayed. `SPH_WARP_NOTEBOOK_SMOKE=1` shrinks everything to a tiny size (CI runs every notebook so).
 
 # %%
 import os
@@ -31,7 +31,7 @@ import os
 import warp as wp
 
 import sph_warp
-from sph_warp.movie import FIELDS, FieldRenderer, FrameSettings, case_info, sim_fields
+from sph_warp.movie import FIELDS, VIEW_STYLES, FieldRenderer, FrameSettings, case_info, sim_fields
 from sph_warp.render import SHADING, png_bytes, shading_mode
 from sph_warp.simulation import default_device
 
@@ -131,9 +131,11 @@ if in_notebook and widgets is not None:
     vmin = widgets.FloatText(value=view.tf.vmin, description="vmin")
     vmax = widgets.FloatText(value=view.tf.vmax, description="vmax")
     opacity = widgets.FloatLogSlider(value=1.0, base=10, min=-1.5, max=1.5, step=0.05, description="opacity x")
-    azimuth = widgets.FloatSlider(value=30.0, min=-180.0, max=180.0, step=1.0, description="azimuth")
-    elevation = widgets.FloatSlider(value=20.0, min=-89.0, max=89.0, step=1.0, description="elevation")
+    az0, el0 = view.camera.angles
+    azimuth = widgets.FloatSlider(value=az0, min=-180.0, max=180.0, step=1.0, description="azimuth")
+    elevation = widgets.FloatSlider(value=el0, min=-89.0, max=89.0, step=1.0, description="elevation")
     shading = widgets.Dropdown(options=list(SHADING), value=shading_mode(settings.shading), description="shading")
+    style = widgets.Dropdown(options=list(VIEW_STYLES), value=settings.style, description="style")
 
     def show(img):
         screen.value = png_bytes(img, level=1)  # fast zlib level: the frame rate is the ray caster's
@@ -147,16 +149,17 @@ if in_notebook and widgets is not None:
         view.settings.vrange = None if auto.value else (vmin.value, max(vmax.value, vmin.value))
         if view.settings.vrange is not None:
             view.tf.set_range(*view.settings.vrange)
-        view.tf.extinction = opacity.value * view.renderer.default_extinction()
+        view.settings.style = style.value
+        view.tf.extinction = opacity.value * view.renderer.default_extinction() if style.value == "volume" else None
         view.settings.shading = shading.value
         view.camera = view.camera.orbited(azimuth.value, elevation.value)
         show(draw(resplat=False))  # camera and transfer function: rays only
 
     field.observe(on_field, names="value")
-    for w in (auto, vmin, vmax, opacity, azimuth, elevation, shading):
+    for w in (auto, vmin, vmax, opacity, azimuth, elevation, shading, style):
         w.observe(on_view, names="value")
     display(widgets.VBox([screen, widgets.HBox([field, auto, vmin, vmax]),
-                          widgets.HBox([opacity, azimuth, elevation, shading])]))
+                          widgets.HBox([style, opacity, azimuth, elevation, shading])]))
 elif in_notebook:
     handle = display(Image(data=png_bytes(image)), display_id=True)
 

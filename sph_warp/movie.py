@@ -426,7 +426,7 @@ class FieldRenderer:
         r = self.renderer
         if self.dim == 3 and s.style == "slice":
             axis, pos = s.slice or (self.slice_axis(), None)
-            img = r.slice_device(axis, pos, self.tf, s.width, s.height, background=s.background).numpy()
+            img = r.slice_device(axis, pos, self.tf, s.width, s.height, background=s.background, sharp=True).numpy()
         elif self.dim == 3:
             img = r.render(self.camera, self.tf, s.width, s.height, shading=s.shading, step=s.step,
                            termination=s.termination, background=s.background, style=s.style,

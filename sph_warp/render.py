@@ -878,12 +878,14 @@ class VolumeRenderer:
         )
         return out
 
-    def slice_device(self, axis, position=None, tf=None, width=None, height=None, background=(0.0, 0.0, 0.0)):
+    def slice_device(self, axis, position=None, tf=None, width=None, height=None, background=(0.0, 0.0, 0.0),
+                     sharp=False):
         """Axis-aligned slice as a device array (height, width, 4) uint8, without colour bar.
 
         axis 'x' | 'y' | 'z' (or 0, 1, 2): the image shows (y right, z up), (x right, z up) or (x right, y up).
         position: coordinate of the plane along `axis` [m] (default: the box centre). Default size: one pixel
-        per node; other sizes keep the aspect ratio (letterboxed)."""
+        per node; other sizes keep the aspect ratio (letterboxed). The colour is blended with the background by
+        the coverage min(S1, 1), or with `sharp` cut at the bodies' edge (S1 = 1/2, as the surface style)."""
         a = {"x": 0, "y": 1, "z": 2}.get(axis, axis)
         if a not in (0, 1, 2):
             raise ValueError(f"slice axis must be x, y or z, got {axis!r}")
@@ -913,7 +915,8 @@ class VolumeRenderer:
         dims, _ = self._args()
         wp.launch(_grid_kernels(self.precision).slice_image, dim=(height, width),
                   inputs=[self.sums, self.encoding_bounds, dims, wp.vec3(*g0), wp.vec3(*ga), wp.vec3(*gb), table,
-                          float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background))],
+                          float(tf.vmin), float(1.0 / (tf.vmax - tf.vmin)), wp.vec3(*map(float, background)),
+                          int(bool(sharp))],
                   outputs=[img], device=self.device)
         return img
 
