@@ -10,7 +10,7 @@ scene compiles only the terms it uses.
 - solid:      the elastic-plastic SPH step (strain rate, stress, momentum, time step, integration)
 - neighbours: neighbour lists and SPH interpolation to points
 - voxels:     3D Haar approximation, brightness windows, connected-component labelling
-- operators:  gradient operators of seed 001 (SPH1, SPH2, MPS, MLS, kernel-gradient corrected)
+- operators:  gradient operators of Matsubara et al. (SPH1, SPH2, MPS, MLS, kernel-gradient corrected)
 - render:     particle-to-grid splat, volume ray caster, slices
 """
 

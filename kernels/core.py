@@ -6,7 +6,7 @@ One step runs, in this order:
   begin_step / reduce_time_step / finalize_step
                  min over particles of the stable time-step candidates the force stage wrote, and the choice of
                  dt on the device (CFL, force criterion, growth limit, output time); t advances
-  integrate      leap-frog kick and drift, seed 000 eqs (10)-(11) (Lu et al.); walls, clamps, gravity, watchdog
+  integrate      leap-frog kick and drift, Lu et al. eqs (10)-(11) (Lu et al.); walls, clamps, gravity, watchdog
   force stages   of each formulation in the scene (kernels/formulations): stress and accelerations at the new
                  positions, and the time-step candidates
 
@@ -236,7 +236,7 @@ def make_core(cfg):
             return
         i = wp.tid()
         dt = real(ctrl[CTRL.DT])
-        kick = real(0.5) * (dt + real(ctrl[CTRL.DT_PREV]))  # seed 000 eq (10)
+        kick = real(0.5) * (dt + real(ctrl[CTRL.DT_PREV]))  # Lu et al. eq (10)
         xi = x[i]
         vi = v[i]
         acc = a[i]
@@ -277,7 +277,7 @@ def make_core(cfg):
                 if wc != real(0.0):
                     wp.atomic_add(ctrl, CTRL.EXTERNAL_WORK, wp.float64(wc))
                 v_new = vc
-        x_new = xi + dt * v_new  # seed 000 eq (11)
+        x_new = xi + dt * v_new  # Lu et al. eq (11)
         x[i] = x_new
         v[i] = v_new
         if wp.static(has_total):

@@ -10,7 +10,7 @@ Equations of state, pressure p [Pa] from density rho [kg/m^3] and specific inter
                  p = p_H (1 - Gamma0 chi / 2) + Gamma0 rho0 e
 Each is written p = A(rho) + B(rho) e so that the internal energy update can be solved in closed form.
 
-Plasticity: von Mises (J2) yield by radial return (incremental theory, the 3D form of seed 000 section 2.1.3 eqs
+Plasticity: von Mises (J2) yield by radial return (incremental theory, the 3D form of Lu et al. section 2.1.3 eqs
 (24)-(26)), with the flow stress of column STRENGTH:
 - linear:        sigma_y = Y0 + H eps_p (the return is exact for it)
 - johnson_cook:  sigma_y = (A + B eps_p^n) (1 + C ln(max(rate / rate0, 1))) (1 - T*^m) (Johnson & Cook 1983),

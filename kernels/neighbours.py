@@ -57,7 +57,7 @@ def make_neighbour_kernels(real, module):
 
 def make_interpolation_kernels(kind, dim, real, module):
     """Kernel `interpolate`: f(y) = sum_j V_j f_j W(|y - x_j|, h), optionally divided by the Shepard sum
-    sum_j V_j W (seed 001 eq (9)); V_j = m_j / rho_j [m^d]."""
+    sum_j V_j W (Matsubara et al. eq (9)); V_j = m_j / rho_j [m^d]."""
     vec3 = wp.types.vector(3, dtype=real)
     W, _ = make_smoothing(kind, dim, real, module)
     support = SUPPORT_FACTOR

@@ -1,28 +1,28 @@
-"""Gradient operators of particle methods, after seed 001 (Matsubara et al., derivative approximation of particle
+"""Gradient operators of particle methods, after Matsubara et al. (Matsubara et al., derivative approximation of particle
 methods): SPH1, SPH2, MPS, first-order MLS and the kernel-gradient (Randles-Libersky / Bonet-Lok) correction.
 
 Every operator computes, for a vector field u sampled at the particles (displacements [m] or velocities [m/s]),
 the gradient G_i[a, b] = d u_a / d x_b at every particle i (a 3x3 matrix; in 2D its z row and column are zero).
 Neighbours come from a `wp.HashGrid` built on the positions (sph_warp/neighbours.py: grid_for_points); the
 query returns candidates, so the distance is re-checked. The interaction radius is the kernel support R = 2h
-(h: our smoothing length; seed 001's h is the support radius R). V_j are particle volumes [m^d], d_ij = x_j - x_i,
+(h: our smoothing length; Matsubara et al.'s h is the support radius R). V_j are particle volumes [m^d], d_ij = x_j - x_i,
 grad_i W_ij = dW/dr(r_ij) (x_i - x_j) / r_ij (the solver's convention, kernels/core.py).
 
-  sph1         seed 001 eq (7): G_i = sum_j V_j u_j (x) grad_i W_ij. The paper writes "-sum V_j f_j grad w(x - x_j)"
+  sph1         Matsubara et al. eq (7): G_i = sum_j V_j u_j (x) grad_i W_ij. The paper writes "-sum V_j f_j grad w(x - x_j)"
                with the gradient taken with respect to x_j (the integration variable of eq (5)), which is
                -grad_i W_ij: both read the same. No difference u_j - u_i, so the missing boundary integral of
                eq (11) shows as an error ~ u_i / h where the support is cut.
-  sph2         seed 001 eq (10), the normalised (Shepard / corrective) form: eq (7) divided by the kernel sum
+  sph2         Matsubara et al. eq (10), the normalised (Shepard / corrective) form: eq (7) divided by the kernel sum
                S_i = sum_j V_j W_ij (self included) that normalises eq (9). (The extracted text of eq (10) is
                garbled; this is the reading "dividing Equations (6) and (7) by the sum total of kernel function".)
-  sph1_diff    the difference form the solver uses (seed 000 eq (9), gradient_correction = "none"):
+  sph1_diff    the difference form the solver uses (Lu et al. eq (9), gradient_correction = "none"):
                G_i = sum_j V_j (u_j - u_i) (x) grad_i W_ij; exact for constants everywhere.
   sph2_diff    sph1_diff divided by S_i (the solver's gradient_correction = "shepard").
-  mps          seed 001 eq (16): G_i = d / n0 sum_j (u_j - u_i) (x) d_ij / r_ij^2 w(r_ij), with the inverse-power
+  mps          Matsubara et al. eq (16): G_i = d / n0 sum_j (u_j - u_i) (x) d_ij / r_ij^2 w(r_ij), with the inverse-power
                weight of eq (25), w = r^-alpha (alpha = 1), cut at r_e = R; n0 is the particle number density
                sum_j w of an interior particle of the reference lattice (a run-time argument).
   mps_std      eq (16) with the usual MPS weight w = r_e / r - 1 (r < r_e = R).
-  mls          first-order moving least squares (seed 001 Fig. 4, ref [25]): at x_i fit u(x) ~ c0 + C (x - x_i)
+  mls          first-order moving least squares (Matsubara et al. Fig. 4, ref [25]): at x_i fit u(x) ~ c0 + C (x - x_i)
                minimising sum_j V_j W_ij |u_j - c0 - C d_ij|^2 over the neighbours and i itself; G_i = C (the
                gradient of the local fit at its centre). Exact for linear fields.
   mls_centred  least squares through u_i (the solver's gradient_correction = "mls"):
@@ -36,7 +36,7 @@ The correction matrices are inverted with the z row/column set to identity in 2D
 particle with too few neighbours) falls back to the uncorrected sum, as the solver does.
 
 `make_gradient_kernel(method, kind, dim, real, module)` builds one kernel for one operator, smoothing kernel
-(kernels/smoothing.py: "quartic" is seed 001 eq (24), "cubic_spline", "wendland_c2"), dimension and scalar type.
+(kernels/smoothing.py: "quartic" is Matsubara et al. eq (24), "cubic_spline", "wendland_c2"), dimension and scalar type.
 This file imports nothing but Warp.
 """
 
@@ -71,9 +71,9 @@ def make_gradient_kernel(method, kind, dim, real, module):
     mat44 = wp.types.matrix((4, 4), dtype=real)
     W, dWdr = make_smoothing(kind, dim, real, module)
     support = SUPPORT_FACTOR
-    d_over = float(dim)  # the factor d of seed 001 eq (16)
+    d_over = float(dim)  # the factor d of Matsubara et al. eq (16)
 
-    raw = method in ("sph1", "sph2")  # seed 001 eqs (7), (10): u_j, not u_j - u_i
+    raw = method in ("sph1", "sph2")  # Matsubara et al. eqs (7), (10): u_j, not u_j - u_i
     shepard = method in ("sph2", "sph2_diff")
     kernel_sum = method in ("sph1", "sph2", "sph1_diff", "sph2_diff")
     mps = method in ("mps", "mps_std")
@@ -106,7 +106,7 @@ def make_gradient_kernel(method, kind, dim, real, module):
         if wp.static(matrix_corrected):
             N = mat33()
         if wp.static(shepard):
-            S = vol[i] * W(real(0.0), h)  # kernel sum, self included (seed 001 eq (9) denominator)
+            S = vol[i] * W(real(0.0), h)  # kernel sum, self included (Matsubara et al. eq (9) denominator)
         if wp.static(full_mls):
             # first-order MLS: moment matrix of p = (1, d/h) and right-hand side, self included (d = 0)
             wi = vol[i] * W(real(0.0), h)
@@ -126,20 +126,20 @@ def make_gradient_kernel(method, kind, dim, real, module):
                         gw = dij * (-dWdr(r, h) / r)  # grad_i W_ij = dW/dr (x_i - x_j) / r
                     if wp.static(kernel_sum):
                         if wp.static(raw):
-                            G += Vj * wp.outer(u[j], gw)  # seed 001 eq (7)
+                            G += Vj * wp.outer(u[j], gw)  # Matsubara et al. eq (7)
                         else:
-                            G += Vj * wp.outer(u[j] - ui, gw)  # seed 000 eq (9)
+                            G += Vj * wp.outer(u[j] - ui, gw)  # Lu et al. eq (9)
                         if wp.static(shepard):
-                            S += Vj * W(r, h)  # seed 001 eq (10): normalised by the kernel sum
+                            S += Vj * W(r, h)  # Matsubara et al. eq (10): normalised by the kernel sum
                     if wp.static(kgc):
                         G += Vj * wp.outer(u[j] - ui, gw)
                         N += Vj * wp.outer(dij, gw)  # sum_j V_j (x_j - x_i) (x) grad_i W_ij
                     if wp.static(mps):
                         if wp.static(inverse_power):
-                            w = real(1.0) / r  # seed 001 eq (25), alpha = 1
+                            w = real(1.0) / r  # Matsubara et al. eq (25), alpha = 1
                         else:
                             w = R / r - real(1.0)  # the usual MPS weight
-                        G += (w / r2) * wp.outer(u[j] - ui, dij)  # seed 001 eq (16)
+                        G += (w / r2) * wp.outer(u[j] - ui, dij)  # Matsubara et al. eq (16)
                     if wp.static(method == "mls_centred"):
                         wv = Vj * W(r, h) * inv_h * inv_h  # 1/h^2 keeps N O(1); the product G N^-1 is unchanged
                         G += wv * wp.outer(u[j] - ui, dij)

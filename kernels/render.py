@@ -4,7 +4,7 @@ The grid
 --------
 A regular grid of nodes (i, j, k) at `lo + dx (i, j, k)` [m] (cubic voxels, node spacing dx). Arrays are
 indexed `[k, j, i]` (z slowest, x fastest), so consecutive threads along x touch consecutive addresses.
-Each node stores the two SPH sums of seed 001 eq (9) as a vec2:
+Each node stores the two SPH sums of Matsubara et al. eq (9) as a vec2:
 
     S0(y) = sum_j V_j f_j W(|y - x_j|, h)          (numerator)
     S1(y) = sum_j V_j W(|y - x_j|, h)              (Shepard denominator, the "coverage": ~1 inside a body,
@@ -654,7 +654,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
                                 q = gs + l
                                 if q >= i0 and q <= i1:
                                     ddx = (real(q) - gv[0]) * dx
-                                    # seed 001 eq (9): numerator V f W and Shepard denominator V W
+                                    # Matsubara et al. eq (9): numerator V f W and Shepard denominator V W
                                     w = gv[3] * W(wp.sqrt(ryz2 + ddx * ddx), h)
                                     s0[l] = wp.float32(w * fp)
                                     ws[l] = wp.float32(w)

@@ -3,15 +3,15 @@
 Every kernel here has compact support of radius 2h (h: smoothing length [m]); `r` is the distance [m]
 between two points; W has units of 1/m^d and dW/dr of 1/m^(d+1).
 
-- cubic_spline: the cubic B-spline of Monaghan & Lattanzio, seed 002 eq (7) (the same function as
-  seed 003 eq (6), written there with a different constant split):
+- cubic_spline: the cubic B-spline of Monaghan & Lattanzio, the FEM-or-SPH paper eq (7) (the same function as
+  Taddei et al. eq (6), written there with a different constant split):
       W = a_d / h^d * { 2/3 - q^2 + q^3/2      0 <= q < 1
                       { (2 - q)^3 / 6          1 <= q < 2,      q = r/h,
   a_1 = 1, a_2 = 15/(7 pi), a_3 = 3/(2 pi).
 - wendland_c2: Wendland's C2 kernel with support 2h, (1 - q/2)^4 (2q + 1) in 2D/3D
   (a_2 = 7/(4 pi), a_3 = 21/(16 pi)) and (1 - q/2)^3 (1.5 q + 1) in 1D (a_1 = 5/8).
-- quartic: the biquadratic (quartic) B-spline of seed 001 eq (24), w = 1 - 6 s^2 + 8 s^3 - 3 s^4 with
-  s = r/(2h) (the paper's h is the support radius, ours is 2h). Seed 001 gives the 2D constant 5/pi; the
+- quartic: the biquadratic (quartic) B-spline of Matsubara et al. eq (24), w = 1 - 6 s^2 + 8 s^3 - 3 s^4 with
+  s = r/(2h) (the paper's h is the support radius, ours is 2h). Matsubara et al. gives the 2D constant 5/pi; the
   1D and 3D constants follow from the same normalisation: a_1 = 5/4, a_2 = 5/pi, a_3 = 105/(16 pi),
   each divided by (2h)^d.
 
@@ -36,7 +36,7 @@ def kernel_constant(kind: str, dim: int) -> float:
     table = {
         "cubic_spline": {1: 1.0, 2: 15.0 / (7.0 * math.pi), 3: 3.0 / (2.0 * math.pi)},
         "wendland_c2": {1: 5.0 / 8.0, 2: 7.0 / (4.0 * math.pi), 3: 21.0 / (16.0 * math.pi)},
-        # seed 001 eq (24); 1D and 3D constants from the same normalisation
+        # Matsubara et al. eq (24); 1D and 3D constants from the same normalisation
         "quartic": {1: 5.0 / 4.0, 2: 5.0 / math.pi, 3: 105.0 / (16.0 * math.pi)},
     }
     if kind not in table:
@@ -61,7 +61,7 @@ def make_smoothing(kind: str, dim: int, real, module):
             return real(1.0) / (h * h * h)
 
     if kind == "cubic_spline":
-        # seed 002 eq (7)
+        # the FEM-or-SPH paper eq (7)
         @wp.func(module=module)
         def W(r: real, h: real) -> real:
             q = r / h
@@ -125,7 +125,7 @@ def make_smoothing(kind: str, dim: int, real, module):
                 return real(0.0)
 
     elif kind == "quartic":
-        # seed 001 eq (24) with support radius 2h: s = r / (2h), normalised by (2h)^d
+        # Matsubara et al. eq (24) with support radius 2h: s = r / (2h), normalised by (2h)^d
         scale = a_d / 2.0**dim
 
         @wp.func(module=module)

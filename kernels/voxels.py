@@ -2,7 +2,7 @@
 
 Volumes are dense 3D arrays indexed [z, y, x] (slice, row, column), C order; flat index p = (z ny + y) nx + x.
 
-Haar approximation (seed 000 eq (29), the Haar scaling function phi_{j,k}(t) = 2^(-j/2) phi(2^(-j) t - k)):
+Haar approximation (Lu et al. eq (29), the Haar scaling function phi_{j,k}(t) = 2^(-j/2) phi(2^(-j) t - k)):
 one level applies the orthonormal Haar low-pass filter [1/sqrt 2, 1/sqrt 2] with step 2 along each reduced axis,
 
     A[k, j, i] = s * sum_{a, b, c in {0, 1}} V[2k + a, 2j + b, 2i + c],     s = 2^(-m/2),

@@ -65,12 +65,12 @@ SIMULATION = Table(
         "precision": (Choice(("f32", "f64"), "floating-point precision of the whole state"), "f32"),
         "kernel": (Choice(KERNELS, "smoothing kernel"), "cubic_spline"),
         "smoothing_ratio": (Num("smoothing length over particle spacing, h / dx (support radius 2h)", ge=0.8, le=3.0), 1.3),
-        "density": (Choice(("continuity", "summation"), "density by the continuity equation or by summation, seed 000 eq (12)"), "continuity"),
+        "density": (Choice(("continuity", "summation"), "density by the continuity equation or by summation, Lu et al. eq (12)"), "continuity"),
         "gradient_correction": (Choice(("none", "shepard", "kernel_gradient", "mls"),
                                        "correction of the kernel gradient: Shepard, Randles-Libersky kernel-gradient matrix, "
                                        "or first-order moving least squares (velocity gradient only)"), "none"),
         "sph_form": (Choice(("mass", "volume"),
-                            "weights of the SPH sums: mass (seed 000 eqs 9 and 23: sum m_j .../rho_i, sigma/rho^2 pairs) or "
+                            "weights of the SPH sums: mass (Lu et al. eqs 9 and 23: sum m_j .../rho_i, sigma/rho^2 pairs) or "
                             "volume (sum V_j ..., (sigma_i + sigma_j)/(rho_i rho_j) pairs: no spurious force at a "
                             "density jump under uniform stress)"), "mass"),
         "gravity": (Vec("gravitational acceleration", "m/s^2"), _derived("zero")),
@@ -92,9 +92,9 @@ SIMULATION = Table(
 
 VISCOSITY = Table(
     {
-        "alpha": (Num("linear coefficient of Monaghan's viscosity, seed 000 eq (19)", ge=0.0), 1.0),
-        "beta": (Num("quadratic coefficient, seed 000 eq (19)", ge=0.0), 1.0),
-        "epsilon": (Num("singularity guard eps of seed 000 eq (20)", gt=0.0), 0.01),
+        "alpha": (Num("linear coefficient of Monaghan's viscosity, Lu et al. eq (19)", ge=0.0), 1.0),
+        "beta": (Num("quadratic coefficient, Lu et al. eq (19)", ge=0.0), 1.0),
+        "epsilon": (Num("singularity guard eps of Lu et al. eq (20)", gt=0.0), 0.01),
     },
     doc="artificial viscosity (defaults apply when the table is absent)",
 )

@@ -1,11 +1,11 @@
-"""From CT/MRI voxels to a multi-tissue particle model (seed 000 §3.1): read, reduce, segment, make particles.
+"""From CT/MRI voxels to a multi-tissue particle model (Lu et al. §3.1): read, reduce, segment, make particles.
 
 The chain, each step usable on its own:
 
 1. read a volume: a folder (or glob) of 2D slice images (`read_slices`, PNG/TIFF, 8/16 bit, via OpenCV), a `.npy`
    array (`read_npy`) or a DICOM series (`read_dicom_series`, needs the optional package pydicom); `read_volume`
    dispatches on a case-file table;
-2. reduce the resolution by the 3D Haar wavelet approximation, on the device (`haar_downsample`, seed 000 eq (29));
+2. reduce the resolution by the 3D Haar wavelet approximation, on the device (`haar_downsample`, Lu et al. eq (29));
 3. segment by brightness windows (HU ranges) into tissue labels, optionally removing floating islands, filling
    enclosed holes and absorbing small specks (`segment`; connected components on the device);
 4. one particle per labelled voxel at its centre, with material index, voxel volume and mass (`voxel_particles`).
@@ -662,7 +662,7 @@ def _haar(data, levels_zyx, device, precision, mean):
     for level in range(max(levels_zyx)):
         f = tuple(2 if level < lv else 1 for lv in levels_zyx)
         m = sum(1 for v in f if v == 2)
-        scale = 1.0 / 2.0**m if mean else 2.0 ** (-0.5 * m)  # block mean or orthonormal Haar, seed 000 eq (29)
+        scale = 1.0 / 2.0**m if mean else 2.0 ** (-0.5 * m)  # block mean or orthonormal Haar, Lu et al. eq (29)
         shape = tuple(-(-n // fk) for n, fk in zip(src.shape, f))
         dst = wp.empty(shape, dtype=real, device=device)
         wp.launch(
@@ -686,7 +686,7 @@ def haar_approximation(data, levels=1, device="cpu", precision="f64"):
 
 
 def haar_downsample(volume, levels=1, device="cpu", precision="f32"):
-    """Volume reduced by `levels` levels of the 3D Haar approximation, on the device (seed 000 §3.1, eq (29)).
+    """Volume reduced by `levels` levels of the 3D Haar approximation, on the device (Lu et al. §3.1, eq (29)).
 
     The values are the approximation coefficients scaled back to mean intensity: each level divides by 2^(3/2)
     more than the orthonormal transform (2^(m/2) for m reduced axes), i.e. each coarse voxel holds the mean of the

@@ -1,4 +1,4 @@
-"""Gradients of particle fields by the operators of seed 001 (SPH1, SPH2, MPS, MLS) and the corrected SPH forms.
+"""Gradients of particle fields by the operators of Matsubara et al. (SPH1, SPH2, MPS, MLS) and the corrected SPH forms.
 
     from sph_warp.operators import gradient
     G = gradient(x, u, volume=dx**2, h=1.3 * dx, method="kgc", kernel="quartic", dim=2)
@@ -38,7 +38,7 @@ def gradient_kernel(method, kernel="quartic", dim=2, precision="f64"):
 
 
 def mps_number_density(spacing, radius, dim=2, weight="inverse_power"):
-    """n0 of seed 001 eq (16): sum_j w(r_ij) over the neighbours (r < radius [m]) of a particle inside a square
+    """n0 of Matsubara et al. eq (16): sum_j w(r_ij) over the neighbours (r < radius [m]) of a particle inside a square
     (cubic) lattice of spacing [m]. weight: "inverse_power" (eq (25), w = 1/r [1/m]) or "standard"
     (w = radius / r - 1 [-])."""
     m = int(math.ceil(radius / spacing)) + 1
@@ -73,10 +73,10 @@ def gradient(x, field, volume, h, method="kgc", kernel="quartic", dim=2, device=
         field: values at the particles, shape (n,) (a scalar) or (n, k) with k <= 3 (a vector, e.g. displacement
             [m] or velocity [m/s]).
         volume: particle volumes [m^d] (m^2 in 2D), a number or shape (n,).
-        h: smoothing length [m]; the support radius (seed 001's h) is 2h.
+        h: smoothing length [m]; the support radius (Matsubara et al.'s h) is 2h.
         method: one of METHODS ("sph1", "sph2", "sph1_diff", "sph2_diff", "mps", "mps_std", "mls",
             "mls_centred", "kgc"); SOLVER_METHODS maps the solver's gradient_correction to these.
-        kernel: smoothing kernel of kernels/smoothing.py ("quartic" = seed 001 eq (24), "cubic_spline",
+        kernel: smoothing kernel of kernels/smoothing.py ("quartic" = Matsubara et al. eq (24), "cubic_spline",
             "wendland_c2"); MPS ignores it (its weight is eq (25) or r_e/r - 1).
         dim: 2 or 3.
         device: Warp device ("cpu", "cuda:0").

@@ -39,7 +39,7 @@ class Pipeline:
     artificial_stress: bool = False  # [artificial_stress] present
     density_diffusion: bool = False  # [density_diffusion] present
     gradient_correction: str = "none"  # "none" | "shepard" | "kernel_gradient" | "mls"
-    sph_form: str = "mass"  # "mass" (seed 000 eqs 9, 23) | "volume" (volume-weighted sums)
+    sph_form: str = "mass"  # "mass" (Lu et al. eqs 9, 23) | "volume" (volume-weighted sums)
     split_stress: bool = False  # constitutive update in its own pass after the strain-rate gather (performance)
     formulations: tuple = (UPDATED,)  # the formulations of the scene's bodies
     elasticity_kinds: tuple = (KM.ELASTICITY_CODES["hypoelastic"],)  # of total-Lagrangian materials

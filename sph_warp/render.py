@@ -1,4 +1,4 @@
-"""Real-time volume rendering of particle fields on the device (seed 000 section 3.2).
+"""Real-time volume rendering of particle fields on the device (Lu et al. section 3.2).
 
     r = VolumeRenderer.around(x_host, h=h, resolution=128, device="cuda:0")   # grid box [m] around the bodies
     r.splat(x, values, volume, h, kernel="cubic_spline")                      # Warp arrays, stays on the device

@@ -40,7 +40,8 @@ def _add_view_arguments(p, render=False):
     p.add_argument("--image-size", default=None, metavar="WxH", help="rendered image of the field [pixels] (default 640x480; the colour "
                                                                             "bar adds a strip on the right)")
     p.add_argument("--range", default=None, metavar="VMIN,VMAX",
-                   help="colour range in the field's units (default: von Mises 0..yield stress, else per frame)")
+                   help="colour range in the field's units (default: von Mises 0..yield stress, else per frame); "
+                        "a negative VMIN needs the = form: --range=-1e6,1e6")
     p.add_argument("--bounds", default=None, metavar="follow|fixed|X0,Y0,Z0,X1,Y1,Z1",
                    help="grid box: follow the particles (default), fixed at frame 0's box, or corners [m]")
     p.add_argument("--shading", default=None, choices=("cell", "central", "none"),

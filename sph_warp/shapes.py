@@ -146,7 +146,7 @@ class _Window(Vec):
         return out
 
 
-# a body made from a CT/MRI volume (sph_warp.imaging): one particle per labelled voxel, seed 000 section 3.1
+# a body made from a CT/MRI volume (sph_warp.imaging): one particle per labelled voxel, Lu et al. section 3.1
 _VOXELS = Table(
     {
         "path": (Text("slice folder or glob (PNG/TIFF), .npy file, or DICOM folder; relative to the case file"), REQUIRED),
@@ -157,7 +157,7 @@ _VOXELS = Table(
         "rescale_slope": (Num("stored value to HU: slope (slices, npy)"), None),
         "rescale_intercept": (Num("stored value to HU: intercept (slices, npy)", "HU"), None),
         "series_uid": (Text("DICOM series to read when the folder holds several"), None),
-        "levels": (Levels("3D Haar wavelet levels, each halving the resolution (seed 000 eq 29); or [lx, ly, lz]"), 0),
+        "levels": (Levels("3D Haar wavelet levels, each halving the resolution (Lu et al. eq 29); or [lx, ly, lz]"), 0),
         "labels": (DictOf(_Window("brightness window [lo, hi) of the tissue", "HU", length=2), doc="tissue windows",
                           min_items=1), REQUIRED),
         "materials": (DictOf(Text("material of the tissue"), doc="tissue -> material (default: the tissue's name)"), None),

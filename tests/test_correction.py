@@ -88,7 +88,7 @@ def test_corrected_gradient_exact_for_linear_fields(dim, correction, jitter, dev
 
 
 def test_plain_and_shepard_gradients_fail_at_the_boundary(device):
-    """The defect seed 001 documents: SPH1 (eq 9 here) and the Shepard form (SPH2) are exact in the interior of a
+    """The defect Matsubara et al. documents: SPH1 (eq 9 here) and the Shepard form (SPH2) are exact in the interior of a
     regular lattice but wrong by O(1) at the boundary, where the kernel support is cut."""
     for correction in ("none", "shepard"):
         Dm, D, boundary = strain_rate_after_one_step(2, correction, 0.0, device)

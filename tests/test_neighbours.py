@@ -48,7 +48,7 @@ def lattice(n, dx, dim):
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("kind", KERNELS)
 def test_interpolation_reproduces_linear_field(kind, dim, device):
-    """Interior particles of a lattice, fp64: the Shepard-normalised SPH interpolant (seed 001 eq 9)
+    """Interior particles of a lattice, fp64: the Shepard-normalised SPH interpolant (Matsubara et al. eq 9)
     reproduces f = a + b.x to 1e-6 (the lattice is symmetric about every interior particle, so
     sum_j V_j (x_j - x_i) W_ij = 0). The plain interpolant (eq 6) equals f_i sum_j V_j W_ij: it carries the
     lattice's partition-of-unity error (1e-5 to 2e-2 at h/dx = 1.3, depending on the kernel) and no other."""

@@ -1,4 +1,4 @@
-"""Gradient operators of seed 001 (kernels/operators.py, sph_warp/operators.py) and the smoke versions of the
+"""Gradient operators of Matsubara et al. (kernels/operators.py, sph_warp/operators.py) and the smoke versions of the
 derivative and speed/accuracy studies (sph_warp/studies)."""
 
 import os
@@ -10,7 +10,7 @@ from sph_warp.errors import InputError
 from sph_warp.operators import METHODS, SOLVER_METHODS, gradient, mps_number_density
 from sph_warp.studies import fit_rate
 
-KERNEL = "quartic"  # seed 001 eq (24)
+KERNEL = "quartic"  # Matsubara et al. eq (24)
 RATIO = 1.3  # h / dx; support 2h = 2.6 dx
 
 
@@ -53,7 +53,7 @@ def test_corrected_operators_exact_for_linear_fields(dim, jitter, device):
 
 
 def test_sph1_defect_at_the_boundary(device):
-    """The defect seed 001 documents (section 2, eq (11)): without the boundary integral, SPH is wrong where the
+    """The defect Matsubara et al. documents (section 2, eq (11)): without the boundary integral, SPH is wrong where the
     support is cut. On a regular 2D lattice the difference form (the solver's "none") is off by the missing
     moment of the kernel, O(1) at the boundary (more than 30 % of |A|) but only the lattice moment error inside
     (< 1 %, not zero either); the literal eq (7) also carries u_i sum_j V_j grad W_ij ~ u/h at the boundary, so

@@ -489,7 +489,7 @@ def make_total_lagrangian_kernels(cfg, core):
                 vij = vi - v[j]
                 vr = -wp.dot(vij, dx)  # < 0 on approach
                 if vr < real(0.0):
-                    # Monaghan's term, seed 000 eqs (19)-(22), along the current pair with the reference |W'|
+                    # Monaghan's term, Lu et al. eqs (19)-(22), along the current pair with the reference |W'|
                     mu = h * vr / (r * r + eps * h * h)
                     cij = real(0.5) * (ci + c[j])
                     rij = real(0.5) * (ri + rho[j])

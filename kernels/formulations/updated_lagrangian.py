@@ -1,4 +1,4 @@
-"""Updated-Lagrangian SPH for elastic-plastic solids and fluids (Libersky & Petschek; the equations of seed 000,
+"""Updated-Lagrangian SPH for elastic-plastic solids and fluids (Libersky & Petschek; the equations of Lu et al.,
 Lu et al.): neighbours and kernel gradients from the current positions, a hypoelastic Jaumann stress rate.
 
 Stages (after the shared integrate of kernels/core.py and the hash-grid build):
@@ -100,7 +100,7 @@ def make_updated_lagrangian_kernels(cfg, core):
 
         Returns (s [Pa], p [Pa], e [J/kg], eps_p [-], plastic work increment [J/kg], sound speed [m/s], damage)."""
         Gmod = mat[k, M.SHEAR]
-        # seed 000 eqs (13), (14): strain rate and spin
+        # Lu et al. eqs (13), (14): strain rate and spin
         D = real(0.5) * (L + wp.transpose(L))
         Om = real(0.5) * (L - wp.transpose(L))
         trD = wp.trace(D)
@@ -114,7 +114,7 @@ def make_updated_lagrangian_kernels(cfg, core):
         dwp = real(0.0)
         dmg = dmg_old
         if wp.static(plasticity):
-            # J2 radial return, seed 000 section 2.1.3 in 3D incremental form
+            # J2 radial return, Lu et al. section 2.1.3 in 3D incremental form
             sy, Hh = mf.flow_stress(mat, k, ep_old, wp_old, t.mat_to_sym(D))
             s_new, dep, wvol = mf.radial_return(s_new, Gmod, sy, Hh)
             ep_new = ep_old + dep
@@ -293,7 +293,7 @@ def make_updated_lagrangian_kernels(cfg, core):
         vi = v[i]
         R = real(support) * h
         R2 = R * R
-        # seed 000 eq (9): (dv/dx)_i = 1/rho_i sum_j m_j (v_j - v_i) (x) grad_i W_ij
+        # Lu et al. eq (9): (dv/dx)_i = 1/rho_i sum_j m_j (v_j - v_i) (x) grad_i W_ij
         G = mat33()
         rsum = m[i] * W(real(0.0), h)
         diff = real(0.0)
@@ -364,9 +364,9 @@ def make_updated_lagrangian_kernels(cfg, core):
         elif wp.static(summation):
             L = G / rsum
         else:
-            L = G / rho_old  # seed 000 eq (9)
+            L = G / rho_old  # Lu et al. eq (9)
         if wp.static(summation):
-            rho_new = rsum  # seed 000 eq (12)
+            rho_new = rsum  # Lu et al. eq (12)
             drho_new = rsum - rho0_i
         else:
             # continuity, drho/dt = -rho div v, integrated on rho - rho0 so that fp32 keeps small compressions
@@ -497,13 +497,13 @@ def make_updated_lagrangian_kernels(cfg, core):
                         # conserves momentum and energy like eq (23) with eq (9)
                         acc += mj * ((Si * (ri / rj) + Sj * (rj / ri)) * gw)
                     else:
-                        # seed 000 eq (23): a_i = sum_j m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2 - Pi_ij I) . grad_i W_ij
+                        # Lu et al. eq (23): a_i = sum_j m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2 - Pi_ij I) . grad_i W_ij
                         acc += mj * ((Si + Sj) * gw)
                     if wp.static(viscosity):
                         vij = vi - v[j]
                         vr = wp.dot(vij, d)
                         if vr < real(0.0):
-                            # seed 000 eqs (19)-(22), Monaghan's form (Pi_ij >= 0 on approach)
+                            # Lu et al. eqs (19)-(22), Monaghan's form (Pi_ij >= 0 on approach)
                             mu = h * vr / (r2 + eps * h * h)
                             cij = real(0.5) * (ci + c[j])
                             rij = real(0.5) * (ri + rj)

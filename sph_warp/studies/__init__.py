@@ -2,7 +2,7 @@
 
 `sph-warp study <name> --out DIR [--smoke] ...` runs `STUDIES[name].main(argv)` (sph_warp/study_cli.py).
 
-- derivatives: seed 001's numerical examples (Timoshenko cantilever S_E convergence, the sin/cos field on
+- derivatives: Matsubara et al.'s numerical examples (Timoshenko cantilever S_E convergence, the sin/cos field on
   regular and random particles) for SPH1, SPH2, MPS, MLS and the corrected operators, and the boundary
   consistency and convergence that the corrected operators add (sph_warp/studies/derivatives.py).
 - tradeoff: error against wall time over resolution x kernel x gradient correction x precision for dynamic
@@ -13,7 +13,7 @@
 - vibration: elastic vibration with exact answers (clamped strip, free plate) in both formulations, over
   resolution, hourglass coefficient and kernel (sph_warp/studies/vibration.py).
 - taylor: the copper Taylor bar against published final length and foot radius (sph_warp/studies/taylor.py).
-- penetration: a rigid sphere into gelatine (seed 003): velocity sweep, Poncelet fit, artificial viscosity and
+- penetration: a rigid sphere into gelatine (Taddei et al.): velocity sweep, Poncelet fit, artificial viscosity and
   discretisation studies (sph_warp/studies/penetration.py).
 - dambreak: the Martin & Moyce surge front over resolutions (sph_warp/studies/dambreak.py).
 - spheric2: SPHERIC test 2, a 3D dam break over a box: front-face pressure and gauge heights

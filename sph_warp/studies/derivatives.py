@@ -2,7 +2,7 @@
 "Some consideration on derivative approximation of particle methods"), and what the corrected operators add at the
 boundary: `sph-warp study derivatives --out DIR [--smoke]`.
 
-Seed 001 (Matsubara et al., "Some consideration on derivative approximation of particle methods"):
+Matsubara et al. (Matsubara et al., "Some consideration on derivative approximation of particle methods"):
 
 - section 3.1, the Timoshenko cantilever (length L = 8, height D = 2, width 1, plane stress, E = 1e3, nu = 0.3,
   parabolic end shear P): the exact displacements eqs (17)-(18) are imposed on the seven regular patterns
@@ -20,7 +20,7 @@ beam patterns are cell-centred square lattices (spacing 8/nx = 2/ny, half a spac
 sph_warp's bodies are filled); the 61 x 61 set is a node lattice including the edges (x = k/6), so that the line
 x = 10 exists and x = 9.67 is its third column; the random set moves every particle by a uniform offset of up to
 `--jitter` spacings per axis, edge particles only along their edge; volumes are the lattice cell dx^2; the
-smoothing length is h = `--smoothing-ratio` x dx with support 2h for every operator (seed 001's h = 2h here);
+smoothing length is h = `--smoothing-ratio` x dx with support 2h for every operator (Matsubara et al.'s h = 2h here);
 MPS uses n0 of the regular lattice. sin r is a cone at the origin (its gradient is discontinuous there), so
 error norms of the sin/cos field leave out r < 2.
 """
@@ -50,7 +50,7 @@ LABELS = {
     "kgc": "kernel-gradient corrected SPH (solver kernel_gradient)",
 }
 
-# seed 001 section 3.1
+# Matsubara et al. section 3.1
 E_YOUNG, NU, LENGTH, HEIGHT, LOAD = 1.0e3, 0.3, 8.0, 2.0, 1.0
 INERTIA = HEIGHT**3 / 12.0  # width 1
 PATTERNS = tuple((8 * k, 2 * k) for k in range(1, 8))  # 8x2 ... 56x14
@@ -59,7 +59,7 @@ R_EXCLUDE = 2.0  # sin/cos errors are measured at r >= 2 (the field is a cone at
 
 # ---------------------------------------------------------------------------------------------- section 3.1
 def timoshenko_exact(x, y):
-    """Seed 001 eqs (17)-(18) and (21)-(23): (u, v, eps_x, eps_y, gamma_xy) at (x, y), length units of the paper."""
+    """Matsubara et al. eqs (17)-(18) and (21)-(23): (u, v, eps_x, eps_y, gamma_xy) at (x, y), length units of the paper."""
     P, E, nu, L, D, I = LOAD, E_YOUNG, NU, LENGTH, HEIGHT, INERTIA
     u = -P * y / (6.0 * E * I) * ((6.0 * L - 3.0 * x) * x + (2.0 + nu) * (y * y - D * D / 4.0))  # eq (17)
     v = P / (6.0 * E * I) * (3.0 * nu * y * y * (L - x) + D * D * x / 4.0 * (4.0 + 5.0 * nu) + (3.0 * L - x) * x * x)  # (18)
@@ -84,7 +84,7 @@ def beam_particles(nx, ny):
 
 
 def energy_error(G, ex, ey, gxy, Dm=None):
-    """|e_i| of seed 001 eq (20): sqrt((eps - eps_exact)^T (sigma - sigma_exact)) with sigma = D eps."""
+    """|e_i| of Matsubara et al. eq (20): sqrt((eps - eps_exact)^T (sigma - sigma_exact)) with sigma = D eps."""
     Dm = plane_stress_matrix() if Dm is None else Dm
     de = np.stack([G[:, 0, 0] - ex, G[:, 1, 1] - ey, G[:, 0, 1] + G[:, 1, 0] - gxy], axis=1)
     return np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", de, Dm, de), 0.0))
@@ -139,7 +139,7 @@ def timoshenko_rates(rows, methods):
 
 # ---------------------------------------------------------------------------------------------- section 3.2
 def sincos_exact(x, y):
-    """Seed 001 eqs (26)-(30): (u, v, eps_xx, eps_yy, eps_xy) with eps_xy the engineering shear strain."""
+    """Matsubara et al. eqs (26)-(30): (u, v, eps_xx, eps_yy, eps_xy) with eps_xy the engineering shear strain."""
     r = np.sqrt(x * x + y * y)
     rs = np.where(r > 0.0, r, 1.0)
     u, v = np.sin(r), np.cos(r)  # eqs (26), (27)
@@ -173,7 +173,7 @@ SINCOS_LINES = (1.0, 9.67, 10.0)
 
 
 def sincos_study(methods, n=61, jitter=0.25, kernel="quartic", ratio=1.3, precision="f64", device="cpu", seed=1):
-    """Seed 001 section 3.2 on regular and random particles.
+    """Matsubara et al. section 3.2 on regular and random particles.
 
     Returns (error rows: arrangement, method, region, component, rms, max; line rows: arrangement, line, y,
     exact and computed strains per method)."""
@@ -324,7 +324,7 @@ def _plots(out, methods, trows, rates, lines, conv, note):
                   label=f"{LABELS[m]}: S_E ~ N^{-rate[m]:.2f}")
     ax.set_xlabel("number of particles N")
     ax.set_ylabel("S_E, standard deviation of the energy error norm (eq 19)")
-    ax.set_title("Timoshenko cantilever, seed 001 section 3.1 (cf. Fig. 4)")
+    ax.set_title("Timoshenko cantilever, Matsubara et al. section 3.1 (cf. Fig. 4)")
     ax.grid(True, which="both", alpha=0.3)
     ax.xaxis.set_minor_formatter(plt.NullFormatter())
     ax.legend(fontsize=7)
@@ -427,9 +427,9 @@ def run(out, smoke=False, kernel="quartic", ratio=1.3, precision="f64", device="
 
 def _markdown(methods, trows, rates, errs, lerr, lin, crates, pngs, note, kernel, ratio, precision, jitter, n61,
               patterns, smoke, wall, device):
-    L = [f"# Derivative operators: seed 001 reproduced, and the boundary{' (smoke run)' if smoke else ''}", ""]
+    L = [f"# Derivative operators: Matsubara et al. reproduced, and the boundary{' (smoke run)' if smoke else ''}", ""]
     L += [f"Generated by `sph-warp study derivatives` in {wall:.1f} s on `{device}`; kernel `{kernel}` for the SPH "
-          f"operators (seed 001 eq (24) when quartic), h = {ratio} dx, support 2h, {precision}. Operators "
+          f"operators (Matsubara et al. eq (24) when quartic), h = {ratio} dx, support 2h, {precision}. Operators "
           "(kernels/operators.py):", ""]
     L += [f"- `{m}`: {LABELS[m]}" for m in methods]
     L += ["", "Choices the paper leaves open: P = 1 (S_E scales with P); beam patterns cell-centred (spacing 8/nx = "
@@ -455,7 +455,7 @@ def _markdown(methods, trows, rates, errs, lerr, lin, crates, pngs, note, kernel
     if "timoshenko_SE.png" in pngs:
         L += ["![S_E against N](timoshenko_SE.png)", ""]
     L += [f"## Section 3.2: u = sin r, v = cos r on {n61}x{n61} particles", "",
-          "RMS strain error (eps_xx, eps_yy, eps_xy together) along the lines seed 001 plots (Figs. 7-8):", ""]
+          "RMS strain error (eps_xx, eps_yy, eps_xy together) along the lines Matsubara et al. plots (Figs. 7-8):", ""]
     L += [markdown_table(lerr, ["arrangement", "line", *methods], formats={m: ".2e" for m in methods}), ""]
     L += ["RMS and max error of eps_xy, interior against boundary particles:", ""]
     tab = []
@@ -508,12 +508,12 @@ def _markdown(methods, trows, rates, errs, lerr, lin, crates, pngs, note, kernel
 
 def main(argv=None):
     p = argparse.ArgumentParser(prog="sph-warp study derivatives",
-                                description="seed 001's derivative-accuracy examples for SPH1, SPH2, MPS, MLS and the "
+                                description="Matsubara et al.'s derivative-accuracy examples for SPH1, SPH2, MPS, MLS and the "
                                             "corrected operators; writes CSV, markdown and PNG into --out")
     p.add_argument("--out", default="study_derivatives", help="output folder")
     p.add_argument("--smoke", action="store_true", help="a coarse version that runs in seconds")
     p.add_argument("--kernel", default="quartic", choices=("quartic", "cubic_spline", "wendland_c2"),
-                   help="smoothing kernel of the SPH operators (default: seed 001 eq (24))")
+                   help="smoothing kernel of the SPH operators (default: Matsubara et al. eq (24))")
     p.add_argument("--smoothing-ratio", type=float, default=1.3, help="h / dx (support radius 2h)")
     p.add_argument("--precision", choices=("f64", "f32"), default="f64")
     p.add_argument("--device", default="cpu")

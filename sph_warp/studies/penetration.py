@@ -1,6 +1,6 @@
 """Penetration of a projectile into a soft target (a steel sphere into ballistic gelatine, after "Smoothed particle
 hydrodynamics formulation for penetrating impacts on ballistic gelatine"): depth and
-velocity against time over a velocity sweep, the Poncelet law fitted to them, and seed 003's two studies, the
+velocity against time over a velocity sweep, the Poncelet law fitted to them, and Taddei et al.'s two studies, the
 artificial viscosity and the discretisation length.
 
     sph-warp study penetration --out DIR [--case cases/gelatine_sphere.toml] [--device cuda:0]
@@ -223,7 +223,7 @@ def main(argv=None):
     p.add_argument("--precision", default=None, help="f32 | f64 (default: the case's)")
     p.add_argument("--velocities", default="100,200,300,400,500,600,700,800,900,1000",
                    help="impact speeds of the sweep [m/s]")
-    p.add_argument("--av", default="", help="artificial-viscosity pairs alpha:beta for seed 003's study at the "
+    p.add_argument("--av", default="", help="artificial-viscosity pairs alpha:beta for Taddei et al.'s study at the "
                                            "first speed, e.g. 0.5:1,1:2,2:4")
     p.add_argument("--spacings", default="", help="particle spacings [m] for the discretisation study at the first speed")
     p.add_argument("--contact", default="", help="contact distances [spacings] for the discretisation study")
