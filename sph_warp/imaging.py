@@ -44,6 +44,7 @@ import warp as wp
 from .errors import InputError
 from .kernels.voxels import make_ccl_kernels, make_haar_kernels, make_window_kernels
 from .kernels import forward_module
+from .devices import resolve_device
 
 __all__ = [
     "Volume",
@@ -672,20 +673,21 @@ def _haar(data, levels_zyx, device, precision, mean):
     return src.numpy()
 
 
-def haar_approximation(data, levels=1, device="cpu", precision="f64"):
+def haar_approximation(data, levels=1, device=None, precision="f64"):
     """Orthonormal 3D Haar approximation coefficients of an array (nz, ny, nx) after `levels` levels, on the device.
 
     levels: an int, or (lx, ly, lz) levels per axis (an axis stops being reduced after its count). Each level
     multiplies each 2x2x2 block sum by 2^(-3/2) (2^(-m/2) when m axes are reduced); odd sizes are edge-padded, which
     for Haar equals PyWavelets' approximation `pywt.wavedecn(data, 'haar', mode='symmetric' or 'periodization',
     level=L)[0]` (see sph_warp.kernels.voxels). Returns a numpy array of shape ceil(n / 2^level) per axis."""
+    device = resolve_device(device)
     data = np.asarray(data)
     if data.ndim != 3:
         raise ValueError(f"data must be 3D (nz, ny, nx), got shape {data.shape}")
     return _haar(data, _levels_zyx(levels), device, precision, mean=False)
 
 
-def haar_downsample(volume, levels=1, device="cpu", precision="f32"):
+def haar_downsample(volume, levels=1, device=None, precision="f32"):
     """Volume reduced by `levels` levels of the 3D Haar approximation, on the device (Lu et al. §3.1, eq (29)).
 
     The values are the approximation coefficients scaled back to mean intensity: each level divides by 2^(3/2)
@@ -695,6 +697,7 @@ def haar_downsample(volume, levels=1, device="cpu", precision="f32"):
     for thin pixels and thick slices). Each reduced axis gets ceil(n / 2) voxels (odd sizes: the last voxel is
     repeated), its spacing doubles, and the origin (centre of the first voxel) moves by half a fine voxel:
     x0' = x0 + dx / 2 per level."""
+    device = resolve_device(device)
     lz, ly, lx = _levels_zyx(levels)
     data = _haar(volume.data, (lz, ly, lx), device, precision, mean=True).astype(np.float32)
     lv = (lx, ly, lz)
@@ -744,12 +747,13 @@ def _components(classes, connectivity, device, min_size=None):
     return parent.numpy().reshape(classes.shape), small
 
 
-def connected_components(classes, connectivity=26, device="cpu"):
+def connected_components(classes, connectivity=26, device=None):
     """Connected components of equal-class voxels, on the device.
 
     classes: int array (nz, ny, nx); voxels of class < 0 belong to no component. Two voxels are connected when they
     share a face (connectivity 6) or a face, edge or corner (26) and have the same class. Returns an int32 array of
     the same shape: for each voxel, the smallest flat (C-order) index of its component, -1 where class < 0."""
+    device = resolve_device(device)
     classes = np.asarray(classes)
     if classes.ndim != 3:
         raise ValueError(f"classes must be 3D (nz, ny, nx), got shape {classes.shape}")
@@ -895,7 +899,7 @@ def segment(
     min_region_voxels=0,
     single_region=(),
     connectivity=26,
-    device="cpu",
+    device=None,
     key="labels",
 ):
     """Tissue labels by brightness windows, with optional clean-up; thresholds and components on the device.
@@ -919,6 +923,7 @@ def segment(
     `key` is the case-file key of the windows in error messages. Raises InputError naming the volume's file when
     a window is malformed or overlaps another, when single_region names no tissue of the windows, and when no voxel
     is left (empty segmentation)."""
+    device = resolve_device(device)
     src = volume.source
     win = _windows(windows, src, key)
     if connectivity not in (6, 26):
@@ -1109,7 +1114,7 @@ def voxel_particles(segmentation, label_to_material=None, material_names=None, d
     return VoxelParticles(pts, material_id, label_id, material_names, seg.names, seg.spacing, vv, mass)
 
 
-def voxel_body(spec, base_dir=".", source=None, key="shape", material_names=None, densities=None, dim=3, device="cpu"):
+def voxel_body(spec, base_dir=".", source=None, key="shape", material_names=None, densities=None, dim=3, device=None):
     """Particles of one voxel body from a case-file shape table, the whole chain of this module.
 
     spec keys: those of `read_volume` (path, format, spacing, origin, rescale_slope, rescale_intercept,
@@ -1117,6 +1122,7 @@ def voxel_body(spec, base_dir=".", source=None, key="shape", material_names=None
     required), materials (tissue -> material name, default the tissue's own name), fill_holes (default false),
     min_island_voxels, min_region_voxels (default 0), single_region (tissue names, default none), connectivity
     (6 or 26, default 26), slice (the slice index of a 2D model). Errors name the case file `source` and the dotted key under `key`, or the image file."""
+    device = resolve_device(device)
 
     def kk(name):
         return f"{key}.{name}" if key else name

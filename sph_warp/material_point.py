@@ -13,6 +13,7 @@ from .model import material_table
 from .pipeline import Pipeline
 from .schema import Ctx
 from .solver import scene_kernels
+from .devices import resolve_device
 
 __all__ = ["drive_material_point"]
 
@@ -23,7 +24,7 @@ class _OneMaterial:
         self.bodies = [{"material": "m"}]
 
 
-def drive_material_point(material, L_path, dt, device="cpu", precision="f64"):
+def drive_material_point(material, L_path, dt, device=None, precision="f64"):
     """History of a material point.
 
     material: a material table as in a case file (dict with density, shear_modulus, eos, ...).
@@ -31,6 +32,7 @@ def drive_material_point(material, L_path, dt, device="cpu", precision="f64"):
     Returns dict of arrays over steps: s (n, 6) deviatoric stress [Pa], p [Pa], rho [kg/m^3], eps_p [-],
     plastic_work [J/kg], damage [-] (Johnson-Cook failure), von_mises [Pa], sigma (n, 3, 3) Cauchy stress [Pa].
     """
+    device = resolve_device(device)
     mat = MATERIAL.validate(dict(material), "material", Ctx("<material>", 3))
     case = _OneMaterial(mat)
     pipe = Pipeline(

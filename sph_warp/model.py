@@ -12,6 +12,7 @@ import warp as wp
 from .kernels import materials as KM
 from .kernels.rigid import RIGID_PART
 from .case import reference_bulk_modulus
+from .devices import resolve_device
 
 __all__ = ["Model", "State", "build_model", "material_table"]
 
@@ -151,8 +152,9 @@ def _vec3(values, dim):
     return tuple(float(c) for c in v)
 
 
-def build_model(case, device="cpu", precision=None):
+def build_model(case, device=None, precision=None):
     """Build (Model, State) for a validated case on `device` in `precision` ('f32' | 'f64')."""
+    device = resolve_device(device)
     precision = precision or case.simulation["precision"]
     real = wp.float64 if precision == "f64" else wp.float32
     npreal = np.float64 if precision == "f64" else np.float32

@@ -11,6 +11,7 @@ import warp as wp
 
 from .kernels.neighbours import make_interpolation_kernels, make_neighbour_kernels
 from .kernels import forward_module
+from .devices import resolve_device
 
 __all__ = ["grid_for_points", "NeighbourList", "neighbour_list", "interpolate"]
 
@@ -54,8 +55,9 @@ class NeighbourList:
         return self.indices[self.offsets[i]:self.offsets[i + 1]]
 
 
-def neighbour_list(x, radius, dim=3, device="cpu", precision="f64"):
+def neighbour_list(x, radius, dim=3, device=None, precision="f64"):
     """NeighbourList of points x (n, 3) [m] within radius [m]."""
+    device = resolve_device(device)
     real = wp.float64 if precision == "f64" else wp.float32
     k = _kernels(real)
     grid, xa = grid_for_points(x, radius, dim, device, real)
@@ -71,11 +73,12 @@ def neighbour_list(x, radius, dim=3, device="cpu", precision="f64"):
     return NeighbourList(offsets, nbr.numpy()[: offsets[-1]], c)
 
 
-def interpolate(x, vol, f, y, h, kind="cubic_spline", dim=3, shepard=True, device="cpu", precision="f64"):
+def interpolate(x, vol, f, y, h, kind="cubic_spline", dim=3, shepard=True, device=None, precision="f64"):
     """SPH interpolation of particle values f at points y: sum_j V_j f_j W / (sum_j V_j W if shepard).
 
     x (n, 3) [m] particle positions, vol (n,) [m^d] volumes, f (n,), y (q, 3) [m], h [m].
     Returns (values (q,), kernel sums (q,))."""
+    device = resolve_device(device)
     real = wp.float64 if precision == "f64" else wp.float32
     key = ("interp", kind, dim, real.__name__)
     if key not in _CACHE:

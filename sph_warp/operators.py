@@ -19,6 +19,7 @@ from .kernels.operators import METHODS, SOLVER_METHODS, make_gradient_kernel
 from .kernels.smoothing import KERNELS, SUPPORT_FACTOR
 from .neighbours import grid_for_points
 from .kernels import forward_module
+from .devices import resolve_device
 
 __all__ = ["METHODS", "SOLVER_METHODS", "KERNELS", "gradient", "gradient_kernel", "mps_number_density"]
 
@@ -64,7 +65,7 @@ def _as_points(a, n_cols=3, name="x"):
     return out
 
 
-def gradient(x, field, volume, h, method="kgc", kernel="quartic", dim=2, device="cpu", precision="f64", n0=None,
+def gradient(x, field, volume, h, method="kgc", kernel="quartic", dim=2, device=None, precision="f64", n0=None,
              return_counts=False):
     """Gradient of a particle field at every particle.
 
@@ -89,6 +90,7 @@ def gradient(x, field, volume, h, method="kgc", kernel="quartic", dim=2, device=
         gradient [field unit / m]: shape (n, dim) for a scalar field, (n, k, dim) for a vector field, with
         G[i, a, b] = d field_a / d x_b at particle i (float64 NumPy). With return_counts, (gradient, counts).
     """
+    device = resolve_device(device)
     if method not in METHODS:
         raise ValueError(f"unknown gradient operator {method!r}; choose one of {', '.join(METHODS)}")
     if kernel not in KERNELS:

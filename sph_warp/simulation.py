@@ -20,6 +20,8 @@ import warnings
 import numpy as np
 import warp as wp
 
+from .devices import default_device  # noqa: F401 (re-exported: sph_warp.simulation.default_device)
+
 from .checkpoint import read_checkpoint, write_checkpoint
 from .errors import InputError, UnstableError
 from .model import build_model
@@ -32,10 +34,6 @@ from .solver import TRIP, Solver, SolverSettings
 __all__ = ["Simulation", "RunResult", "Interrupted", "EnergyWatch", "default_device", "advice_for"]
 
 
-def default_device():
-    """'cuda:0' when Warp sees a GPU, else 'cpu'."""
-    wp.init()
-    return "cuda:0" if wp.is_cuda_available() else "cpu"
 
 
 def advice_for(info):

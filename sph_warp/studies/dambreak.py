@@ -19,6 +19,7 @@ import tomllib
 import numpy as np
 
 from . import with_spacing
+from ..devices import resolve_device
 
 __all__ = ["reference", "case_text", "surge_front", "main"]
 
@@ -60,8 +61,9 @@ def case_text(path, n):
     return text, a
 
 
-def surge_front(path, n, t_end_T=3.5, samples=70, device="cpu", precision=None):
+def surge_front(path, n, t_end_T=3.5, samples=70, device=None, precision=None):
     """(T, Z, row) of one run at spacing a / n."""
+    device = resolve_device(device)
     from ..case import parse_case
     from ..simulation import Simulation
 

@@ -34,6 +34,7 @@ import numpy as np
 from ..kernels.smoothing import SUPPORT_FACTOR
 from ..operators import METHODS, gradient
 from . import fit_rate, have_matplotlib, markdown_table, write_csv
+from ..devices import resolve_device
 
 __all__ = ["LABELS", "timoshenko_exact", "timoshenko_study", "sincos_exact", "sincos_particles", "sincos_study",
            "linear_consistency", "sincos_convergence", "run", "main"]
@@ -98,8 +99,9 @@ def _rms(a):
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
 
-def timoshenko_study(methods, patterns=PATTERNS, kernel="quartic", ratio=1.3, precision="f64", device="cpu"):
+def timoshenko_study(methods, patterns=PATTERNS, kernel="quartic", ratio=1.3, precision="f64", device=None):
     """Rows (method, pattern, N, dx, S_E (eq 19), RMS and max of |e_i|, RMS over interior and boundary particles)."""
+    device = resolve_device(device)
     rows = []
     for nx, ny in patterns:
         x, dx = beam_particles(nx, ny)
@@ -172,11 +174,12 @@ def _strains(G):
 SINCOS_LINES = (1.0, 9.67, 10.0)
 
 
-def sincos_study(methods, n=61, jitter=0.25, kernel="quartic", ratio=1.3, precision="f64", device="cpu", seed=1):
+def sincos_study(methods, n=61, jitter=0.25, kernel="quartic", ratio=1.3, precision="f64", device=None, seed=1):
     """Matsubara et al. section 3.2 on regular and random particles.
 
     Returns (error rows: arrangement, method, region, component, rms, max; line rows: arrangement, line, y,
     exact and computed strains per method)."""
+    device = resolve_device(device)
     errs, lines = [], []
     for arrangement, jit in (("regular", 0.0), ("random", jitter)):
         x, dx, I, _ = sincos_particles(n, jitter=jit, seed=seed)
@@ -246,9 +249,10 @@ def _linear_sets(n2=61, n3=10, jitter=0.25, seed=3):
     return sets
 
 
-def linear_consistency(methods, kernel="quartic", ratio=1.3, precisions=("f64", "f32"), device="cpu", n2=61, n3=10,
+def linear_consistency(methods, kernel="quartic", ratio=1.3, precisions=("f64", "f32"), device=None, n2=61, n3=10,
                        jitter=0.25):
     """Max relative gradient error of a linear field u = A x + b at interior and boundary particles."""
+    device = resolve_device(device)
     rows = []
     rng = np.random.default_rng(11)
     for name, dim, x, dx, dist in _linear_sets(n2, n3, jitter):
@@ -267,9 +271,10 @@ def linear_consistency(methods, kernel="quartic", ratio=1.3, precisions=("f64", 
 
 
 def sincos_convergence(methods, sizes=(31, 61, 121, 241), jitter=0.25, kernel="quartic", ratio=1.3,
-                       precision="f64", device="cpu"):
+                       precision="f64", device=None):
     """RMS strain error (three components) of the sin/cos field at interior and boundary particles (r >= 2)
     against dx, regular and random; rows per (arrangement, method, n)."""
+    device = resolve_device(device)
     rows = []
     for arrangement, jit in (("regular", 0.0), ("random", jitter)):
         for n in sizes:
@@ -380,9 +385,10 @@ def _plots(out, methods, trows, rates, lines, conv, note):
 
 
 # ---------------------------------------------------------------------------------------------- driver
-def run(out, smoke=False, kernel="quartic", ratio=1.3, precision="f64", device="cpu", jitter=0.25, methods=METHODS,
+def run(out, smoke=False, kernel="quartic", ratio=1.3, precision="f64", device=None, jitter=0.25, methods=METHODS,
         quiet=False):
     """Run the whole study and write CSV, markdown and PNG files into `out`; returns a dict of the results."""
+    device = resolve_device(device)
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
     say = (lambda *a: None) if quiet else (lambda *a: print("study derivatives:", *a, flush=True))
@@ -516,7 +522,7 @@ def main(argv=None):
                    help="smoothing kernel of the SPH operators (default: Matsubara et al. eq (24))")
     p.add_argument("--smoothing-ratio", type=float, default=1.3, help="h / dx (support radius 2h)")
     p.add_argument("--precision", choices=("f64", "f32"), default="f64")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default=None, help="cpu | cuda:0 (default: the GPU when there is one)")
     p.add_argument("--jitter", type=float, default=0.25, help="random arrangement: max offset per axis [dx]")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     p.add_argument("--quiet", action="store_true")

@@ -19,6 +19,7 @@ import os
 import time
 
 import numpy as np
+from ..devices import resolve_device
 
 __all__ = ["case_text", "beam_deflection", "static_deflection", "run", "main"]
 
@@ -136,8 +137,9 @@ def static_deflection(t, w, t_skip=None):
     return best
 
 
-def run(layers, end_time=0.4, device="cpu", samples_per_s=400, log=print):
+def run(layers, end_time=0.4, device=None, samples_per_s=400, log=print):
     """Mid-span deflection record (t [s], w [m]) and a summary dict for `layers` particles through the plate."""
+    device = resolve_device(device)
     from ..case import parse_case
     from ..simulation import Simulation
 

@@ -32,6 +32,7 @@ import tomllib
 import numpy as np
 
 from . import place_projectile, with_spacing
+from ..devices import resolve_device
 
 __all__ = ["shot", "fit_poncelet", "refine_poncelet", "poncelet_x", "poncelet_depth", "case_text", "main"]
 
@@ -78,11 +79,12 @@ def case_text(path, spacing=None, alpha=None, beta=None, contact_distance=None, 
     return text, dim
 
 
-def shot(path, speed, spacing=None, alpha=None, beta=None, contact_distance=None, depth=None, device="cpu",
+def shot(path, speed, spacing=None, alpha=None, beta=None, contact_distance=None, depth=None, device=None,
          precision=None, t_max=None, samples=200):
     """One shot at `speed` [m/s] into the target of the case at `path`; returns (row, trajectory) with the
     trajectory an array (k, 3) of time [s], depth of the projectile's centre below its position at first contact
     [m] and its speed along the shot [m/s]."""
+    device = resolve_device(device)
     from ..case import parse_case
     from ..simulation import Simulation
 

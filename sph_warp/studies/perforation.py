@@ -28,6 +28,7 @@ import tomllib
 import numpy as np
 
 from . import place_projectile, with_spacing
+from ..devices import resolve_device
 
 __all__ = ["shot", "ballistic_limit", "recht_ipson", "main"]
 
@@ -56,10 +57,11 @@ def _plate_slab(case):
     return float(z.max() + 0.5 * case.spacing), float(z.min() - 0.5 * case.spacing)
 
 
-def shot(path, speed, spacing=None, device="cpu", precision=None, t_max=None, quiet=True):
+def shot(path, speed, spacing=None, device=None, precision=None, t_max=None, quiet=True):
     """One shot of the case at `path` with the projectile at `speed` [m/s] (along the file's velocity direction).
 
     Returns a dict with the columns of COLUMNS (SI except where the name says mm or us)."""
+    device = resolve_device(device)
     from ..case import parse_case
     from ..simulation import Simulation
 

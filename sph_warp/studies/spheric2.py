@@ -18,6 +18,7 @@ import os
 import time
 
 import numpy as np
+from ..devices import resolve_device
 
 __all__ = ["case_text", "run", "main", "MEASURED_PEAK"]
 
@@ -125,8 +126,9 @@ region = {{ type = "box", min = [{0.8245 - dx!r}, 0.45, 0.011], max = [0.8245, 0
 '''
 
 
-def run(dx, end_time=1.0, device="cpu", precision=None, interval=0.005, log=print):
+def run(dx, end_time=1.0, device=None, precision=None, interval=0.005, log=print):
     """Time series (rows: t [s], front-face pressure [Pa], gauge heights [m]) and a summary dict."""
+    device = resolve_device(device)
     from ..case import parse_case
     from ..simulation import Simulation
 

@@ -47,6 +47,7 @@ from ..case import parse_case
 from ..errors import UnstableError
 from ..simulation import Simulation
 from . import have_matplotlib, markdown_table, write_csv
+from ..devices import resolve_device
 
 __all__ = ["BarVibration", "DiscImpact", "CASES", "CORRECTIONS", "METHODS", "method_text", "run_sweep", "impact_reference",
            "pareto", "recommend", "correction_summary", "correction_cost", "run", "main"]
@@ -724,7 +725,7 @@ COLUMNS = ["case", "level", "n", "kernel", "correction", "precision", "status", 
            "plastic_work_fraction", "viscous_fraction", "mean_plastic_strain", "detail"]
 
 
-def run(out, device="cpu", smoke=False, bar_levels=None, impact_levels=None, reference_levels=None, kernels=None,
+def run(out, device=None, smoke=False, bar_levels=None, impact_levels=None, reference_levels=None, kernels=None,
         corrections=None, precisions=None, bench_size=None, bench_steps=None, tolerances=None, cost=True, quiet=False,
         resume=False, max_minutes=None):
     """Run the study and write runs.csv, pareto.csv, reference.csv, correction_cost.csv, recommendations.csv,
@@ -732,6 +733,7 @@ def run(out, device="cpu", smoke=False, bar_levels=None, impact_levels=None, ref
 
     resume: reuse the runs of an earlier call with the same `out` and device (runs.csv, reference.csv);
     max_minutes: start no new sweep run after this many minutes (the markdown says how many are missing)."""
+    device = resolve_device(device)
     os.makedirs(out, exist_ok=True)
     wp.init()
     gpu = wp.get_device(device).is_cuda
@@ -807,7 +809,7 @@ def main(argv=None):
                                             "precision for a vibrating bar and a plastic impact; writes CSV, markdown "
                                             "and PNG into --out")
     p.add_argument("--out", default="study_tradeoff", help="output folder")
-    p.add_argument("--device", default="cpu", help="cpu | cuda:0 | ...")
+    p.add_argument("--device", default=None, help="cpu | cuda:0 (default: the GPU when there is one)")
     p.add_argument("--smoke", action="store_true", help="a coarse version that runs in seconds")
     p.add_argument("--bar-levels", type=_levels, default=None, metavar="N,N,...",
                    help="particles across the bar's thickness H/dx (default 4,6,8,12,16; on a GPU up to 32)")
