@@ -153,6 +153,8 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
     if append:
         text += "\n" + append + "\n"
     case = parse_case(text, path)
+    print(f"study head: {label or name}: {os.path.relpath(path)} (levels {levels if levels is not None else 'of the case'}"
+          f"{', ' + formulation if formulation else ''}) -> {out_dir}", flush=True)
     t0 = time.perf_counter()
     sim = Simulation(case, device=device, end_time=end_time)
     stopped = None
@@ -229,7 +231,9 @@ def write_report(rows, out_dir, extra="", suffix=""):
         for r in rows:
             w.writerow(r)
     lines = ["# Head impact study", "",
-             "Mean brain pressure over the 12 mm probe spheres (`coup`: frontal, `contrecoup`: occipital/posterior).",
+             "Mean brain pressure over the 12 mm probe spheres (`coup`: frontal, `contrecoup`: occipital/posterior). "
+             "posterior/frontal: the largest pressure magnitude of the contrecoup probe over that of the coup probe, "
+             "over the whole run.",
              "", "| case | particles | dx [mm] | coup peak [kPa] at [ms] | contrecoup min [kPa] at [ms] | "
                  "contrecoup max [kPa] | posterior/frontal | peak wall force [kN] | steps | wall [s] | device |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -303,6 +307,9 @@ def main(argv=None):
                              a.phantom, append, label, a.formulation))
         report = write_report(rows, a.out, suffix=f"_{a.label}" if a.label else "")  # after every case: a run cut by a time limit keeps the finished ones
     print(report)
+    suffix = f"_{a.label}" if a.label else ""
+    print(f"study head: tables in {os.path.join(a.out, f'head_study{suffix}.md')} and "
+          f"{os.path.join(a.out, f'head_study{suffix}.csv')}; each case's result (.h5, .xdmf) in its folder under {a.out}")
     return 0
 
 
