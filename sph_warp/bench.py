@@ -1,9 +1,18 @@
-"""`sph-warp bench`: throughput of the solver on the problem of ../shared/bench/naive_solid_sph.py.
+"""`sph-warp bench`: throughput of the solver on the problem of ../shared/bench/naive_solid_sph.py, and where
+its time goes.
 
 Same physics and sizes as the naive baseline: a cube of n^3 particles at dx = 1 mm, h = 1.3 dx, cubic spline,
 an elastic-plastic material (rho 1000 kg/m^3, G 1 MPa, K 2 GPa, Y 0.1 MPa), a shear velocity field
-v_x = 10 sin(pi y / L) m/s, artificial viscosity, fixed dt = 1e-8 s. Reports particle-steps per second; run
-the baseline in the same command and divide (see BENCHMARKS.md).
+v_x = 10 sin(pi y / L) m/s, artificial viscosity, fixed dt = 1e-8 s; in the updated- or total-Lagrangian form,
+or (formulation `fluid`) the same cube as weakly compressible water (Tait, c0 = 50 m/s, delta-SPH, gravity).
+
+For each size and formulation: ms/step and particle-steps/s of graph-captured stepping, pair evaluations per
+second (particles x neighbours x the two neighbour passes of a step, over the step time), mean neighbours, the
+time of every stage (each kernel and the grid build, host-driven with a synchronisation around each; see
+sph_warp.profile), the traffic floor (bytes a step must move) against the measured copy bandwidth, device bytes
+per particle, and the slowdown of copying a frame's fields to the host every 100 steps. `--baseline PATH` runs
+the naive port at the same N in the same process and reports the ratio (naive time over ours). One table is
+printed last; `--json` keeps every row.
 """
 
 import json
@@ -19,9 +28,44 @@ from .simulation import Simulation
 __all__ = ["bench_case_text", "bench_solid", "main"]
 
 
+FORMULATIONS = ("updated_lagrangian", "total_lagrangian", "fluid")
+
+
 def bench_case_text(n1, precision="f32", kernel="cubic_spline", formulation="updated_lagrangian"):
+    """The benchmark's case: the naive baseline's cube (see the module docstring) of n1^3 particles."""
     dx = 1.0e-3
     L = n1 * dx
+    if formulation == "fluid":
+        return f"""
+[simulation]
+name = "bench_fluid_{n1}"
+dimension = 3
+end_time = 1.0
+time_step = 1.0e-8
+precision = "{precision}"
+kernel = "{kernel}"
+smoothing_ratio = 1.3
+gravity = [0.0, 0.0, -9.81]
+density_ratio_range = [0.01, 100.0]
+
+[artificial_viscosity]
+alpha = 0.02
+beta = 0.0
+
+[density_diffusion]
+delta = 0.1
+
+[materials.water]
+density = 1000.0
+shear_modulus = 0.0
+eos = {{ type = "tait", sound_speed = 50.0, gamma = 7.0 }}
+
+[[bodies]]
+name = "water"
+material = "water"
+shape = {{ type = "box", min = [0.0, 0.0, 0.0], max = [{L}, {L}, {L}] }}
+spacing = {dx}
+"""
     return f"""
 [simulation]
 name = "bench_{n1}"
@@ -52,12 +96,27 @@ formulation = "{formulation}"
 """
 
 
+def load_baseline(path):
+    """The naive baseline module (../shared/bench/naive_solid_sph.py: `run(n1, device, steps, warm)` returns
+    (N, seconds per step)) loaded from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("naive_solid_sph", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubic_spline", count_neighbours=True,
-                split_stress=False, grid_cell=1.0, formulation="updated_lagrangian"):
+                split_stress=False, grid_cell=1.0, formulation="updated_lagrangian", profile=False, baseline=None,
+                frame_every=100):
     """Time `steps` solver steps on an n1^3 lattice; returns a dict of N, ms/step, particle-steps/s.
 
     split_stress: constitutive update in its own pass; grid_cell: hash-grid cell over the support radius;
-    formulation: of the cube (the total-Lagrangian step also has the hourglass control, default coefficient)."""
+    formulation: of the cube, one of FORMULATIONS (the total-Lagrangian step also has the hourglass control,
+    default coefficient). profile: also the stage times, traffic floor, copy bandwidth, device bytes and the
+    frame-copy slowdown (copying a frame's fields to the host every `frame_every` steps) of sph_warp.profile.
+    baseline: the naive baseline module (load_baseline), run at the same n1 in this process."""
     import dataclasses
 
     from .pipeline import Pipeline
@@ -89,10 +148,88 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
            "grid_cell": grid_cell, "formulation": formulation}
     if s.total is not None:
         out["pairs_per_particle"] = s.total.n_pairs / sim.model.n
-    if count_neighbours:
+    if count_neighbours or profile:
         nl = neighbour_list(x, 2.0 * sim.model.h, dim=3, device=sim.device, precision="f32")
         out["neighbours_per_particle"] = float(nl.counts.mean())
+        # two neighbour passes a step in every formulation (strain rate and momentum; deformation and momentum)
+        out["pair_evaluations_per_s"] = 2.0 * sim.model.n * out["neighbours_per_particle"] / dt
+    if profile:
+        from .profile import copy_bandwidth, device_bytes, stage_times, traffic_floor
+
+        out["stages_ms"] = {k: v * 1e3 for k, v in stage_times(s, steps=min(steps, 5)).items()}
+        floor = traffic_floor(s)
+        bw = copy_bandwidth(sim.device)
+        out["floor_bytes_per_particle_step"] = floor / sim.model.n
+        out["copy_bandwidth_GBs"] = bw / 1e9
+        out["step_over_floor"] = dt / (floor / bw)
+        arrays, pool = device_bytes(sim)
+        out["device_bytes_per_particle"] = arrays / sim.model.n
+        if pool is not None:
+            out["pool_bytes_per_particle"] = pool / sim.model.n
+        out["frame_slowdown"] = _frame_slowdown(sim, frame_every)
+    if baseline is not None:
+        n_naive, t_naive = baseline.run(n1, sim.device, steps=steps, warm=warm)
+        out["naive_ms_per_step"] = t_naive * 1e3
+        out["naive_N"] = n_naive
+        out["ratio_to_naive"] = t_naive / dt
     return out
+
+
+FRAME_FIELDS = ("x", "v", "rho", "p", "s", "eps_p", "e")
+
+
+def _frame_slowdown(sim, every):
+    """Wall time of 2 `every` steps with the fields of a frame copied to the host after each `every`, over the
+    same steps without: the slowdown a run writing a frame every `every` steps pays for the copies (the files'
+    writing, on the host, is not counted)."""
+    s = sim.solver
+
+    def run(copy):
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        for _ in range(2):
+            s.advance(1.0, max_steps=every)
+            if copy:
+                for name in FRAME_FIELDS:
+                    getattr(sim.state, name).numpy()
+        wp.synchronize_device(sim.device)
+        return time.perf_counter() - t0
+
+    run(False)  # (the graph for this step budget)
+    plain = run(False)
+    return run(True) / plain - 1.0
+
+
+def _table(rows, frame_every=100):
+    """The summary table (markdown) and the stage table of the profiled rows."""
+    def f(v, fmt):
+        return format(v, fmt) if isinstance(v, (int, float)) else "-"
+
+    head = ["formulation", "N", "neighbours", "precision", "ms/step", "particle-steps/s", "pair evals/s",
+            "naive ms/step", "naive/ours", "floor B/particle-step", "step/floor", "device B/particle",
+            f"frame copy every {frame_every} steps"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join([
+            r["formulation"] + ("" if (not r["split_stress"] and r["grid_cell"] == 1.0) else
+                                f" (split {r['split_stress']}, cell {r['grid_cell']})"),
+            str(r["N"]), f(r.get("neighbours_per_particle"), ".1f"), r["precision"], f(r["ms_per_step"], ".3f"),
+            f(r["particle_steps_per_s"], ".3e"), f(r.get("pair_evaluations_per_s"), ".3e"),
+            f(r.get("naive_ms_per_step"), ".3f"), f(r.get("ratio_to_naive"), ".2f"),
+            f(r.get("floor_bytes_per_particle_step"), ".0f"), f(r.get("step_over_floor"), ".1f"),
+            f(r.get("device_bytes_per_particle"), ".0f"),
+            f(100.0 * r["frame_slowdown"], "+.1f") + " %" if "frame_slowdown" in r else "-"]) + " |")
+    prof = [r for r in rows if "stages_ms" in r]
+    if prof:
+        lines += ["", "stages [ms/step, host-driven with a synchronisation around each]", ""]
+        for r in prof:
+            st = sorted(r["stages_ms"].items(), key=lambda kv: -kv[1])
+            total = sum(v for _, v in st)
+            lines.append(f"{r['formulation']} N={r['N']}: " + ", ".join(
+                f"{k} {v:.3f} ({100 * v / total:.0f} %)" for k, v in st if v >= 0.01 * total)
+                + f"; sum {total:.3f} (graph step {r['ms_per_step']:.3f}); copy bandwidth "
+                  f"{r['copy_bandwidth_GBs']:.1f} GB/s")
+    return "\n".join(lines)
 
 
 def main(args):
@@ -100,13 +237,23 @@ def main(args):
     variants = [(False, 1.0)]
     if args.variants:
         variants = [(False, 1.0), (True, 1.0), (False, 0.5), (True, 0.5)]
-    forms = args.formulation.split(",")
+    forms = ["updated_lagrangian", "total_lagrangian"] if args.formulation == "both" else args.formulation.split(",")
+    bad = [f for f in forms if f not in FORMULATIONS]
+    if bad:
+        from .errors import InputError
+
+        raise InputError("--formulation", f"unknown {bad[0]!r}; choose from {', '.join(FORMULATIONS)} or both")
+    baseline = load_baseline(args.baseline) if getattr(args, "baseline", None) else None
+    profile = not getattr(args, "no_profile", False)
     for n1 in args.sizes:
         for form in forms:
             for split, cell in (variants if form == "updated_lagrangian" else [(False, 1.0)]):
+                first = (split, cell) == (False, 1.0)
                 r = bench_solid(n1, device=args.device, steps=args.steps, precision=args.precision, kernel=args.kernel,
-                                split_stress=split, grid_cell=cell, count_neighbours=(split, cell) == (False, 1.0),
-                                formulation=form)
+                                split_stress=split, grid_cell=cell, count_neighbours=first, formulation=form,
+                                profile=profile and first, baseline=baseline if first and form != "fluid" else None,
+                                frame_every=getattr(args, "frame_every", 100))
+                r["commit"] = _commit()
                 rows.append(r)
                 print(f"sph_warp {form} N={r['N']} {r['ms_per_step']:.3f} ms/step {r['particle_steps_per_s']:.3e} "
                       f"particle-steps/s neighbours={r.get('neighbours_per_particle', 0):.1f} graph={r['graph']} "
@@ -114,4 +261,23 @@ def main(args):
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)
+    dev = rows[0]["device"] if rows else "?"
+    print(f"\nsph-warp bench on {dev}, warp {wp.__version__}, commit {rows[0]['commit'] if rows else '?'}")
+    print(_table(rows, getattr(args, "frame_every", 100)))
     return 0
+
+
+def _commit():
+    """The git commit of the working tree (with '+' when it has changes), or 'unknown'."""
+    import os
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (head + ("+" if dirty else "")) or "unknown"

@@ -47,9 +47,17 @@ def _parser():
     b.add_argument("--kernel", default="cubic_spline")
     b.add_argument("--json", default=None, help="also write the rows to this JSON file")
     b.add_argument("--formulation", default="updated_lagrangian",
-                   help="updated_lagrangian | total_lagrangian | both, comma-separated (default: updated_lagrangian)")
+                   help="updated_lagrangian | total_lagrangian | fluid, comma-separated, or both (the two solid "
+                        "forms) (default: updated_lagrangian)")
     b.add_argument("--variants", action="store_true",
                    help="also time the split constitutive pass and a hash-grid cell of h (half the support radius)")
+    b.add_argument("--baseline", default=None, metavar="PATH",
+                   help="the naive port (../shared/bench/naive_solid_sph.py) to run at the same N in this process; "
+                        "the table gives its ms/step and the ratio")
+    b.add_argument("--no-profile", action="store_true",
+                   help="only the step time (no stage times, traffic floor, memory and frame-copy measurements)")
+    b.add_argument("--frame-every", type=int, default=100, metavar="K",
+                   help="steps between the frame copies whose slowdown is measured (default 100)")
 
     add_study_command(sub)
     return p

@@ -20,8 +20,6 @@ import warnings
 import numpy as np
 import warp as wp
 
-from .devices import default_device  # noqa: F401 (re-exported: sph_warp.simulation.default_device)
-
 from .checkpoint import read_checkpoint, write_checkpoint
 from .errors import InputError, UnstableError
 from .model import build_model
@@ -29,11 +27,10 @@ from .output import ResultWriter
 from .pipeline import Pipeline
 from .kernels import materials as KM
 from .progress import Progress
+from .devices import default_device  # noqa: F401 (re-exported: sph_warp.simulation.default_device)
 from .solver import TRIP, Solver, SolverSettings
 
 __all__ = ["Simulation", "RunResult", "Interrupted", "EnergyWatch", "default_device", "advice_for"]
-
-
 
 
 def advice_for(info):

@@ -1,0 +1,56 @@
+"""`sph-warp bench` as a smoke test (no timing asserted), and the profiler's steps being ordinary steps."""
+
+import json
+
+import numpy as np
+
+from sph_warp.bench import bench_case_text
+from sph_warp.case import parse_case
+from sph_warp.cli import main
+from sph_warp.profile import LaunchLog, stage_times, traffic_floor
+from sph_warp.simulation import Simulation
+
+
+def test_bench_command_runs_and_reports_every_column(tmp_path, capsys):
+    """`sph-warp bench --device cpu --sizes 12` for both solid forms: every row has its step time, neighbours,
+    stage times (each kernel and the grid build), traffic floor, bandwidth, device bytes and frame-copy slowdown,
+    and the table comes last."""
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--device", "cpu", "--sizes", "12", "--steps", "3", "--formulation", "both",
+                 "--frame-every", "3", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["formulation"] for r in rows] == ["updated_lagrangian", "total_lagrangian"]
+    for r in rows:
+        assert r["N"] == 12**3 and r["ms_per_step"] > 0.0
+        assert 40.0 < r["neighbours_per_particle"] < 80.0  # h = 1.3 dx on a lattice: 56 inside, fewer at faces
+        assert r["floor_bytes_per_particle_step"] > 100.0 and r["copy_bandwidth_GBs"] > 0.0
+        assert r["device_bytes_per_particle"] > r["floor_bytes_per_particle_step"] / 10.0
+        assert np.isfinite(r["frame_slowdown"])
+    assert "updated_lagrangian.momentum" in rows[0]["stages_ms"] and "grid build" in rows[0]["stages_ms"]
+    assert "total_lagrangian.deformation" in rows[1]["stages_ms"]
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("total_lagrangian N=1728:")
+
+
+def test_profiled_steps_are_ordinary_steps():
+    """The stage timer's host-driven steps (a synchronisation around every launch) advance the state exactly as
+    the solver's own stepping does (bitwise on the CPU, fp64), and the launch log sees every kernel of a step."""
+    def sim():
+        s = Simulation(parse_case(bench_case_text(6, "f64"), "<bench>"), device="cpu")
+        x = s.state.x.numpy()
+        v = np.zeros_like(x)
+        v[:, 0] = 10.0 * np.sin(x[:, 1] / 6.0e-3 * np.pi)
+        s.state.v.assign(v)
+        s.solver.initialize()
+        return s
+
+    a, b = sim(), sim()
+    a.solver.advance(1.0, max_steps=4)
+    stages = stage_times(b.solver, steps=4)
+    assert b.solver.step == a.solver.step == 4
+    assert np.array_equal(a.state.x.numpy(), b.state.x.numpy())
+    assert np.array_equal(a.state.s.numpy(), b.state.s.numpy())
+    assert {"core.integrate", "updated_lagrangian.strain_rate", "updated_lagrangian.momentum"} <= set(stages)
+    with LaunchLog("cpu") as log:
+        b.solver.advance(1.0, max_steps=1)
+    assert {"core.reduce_time_step", "core.integrate"} <= {r[0] for r in log.records}
+    assert traffic_floor(b.solver) > 0
