@@ -41,7 +41,9 @@ def reference():
 
 
 def case_text(path, n):
-    """The case with spacing a / n [m] for every body and boundary layers three spacings thick; returns (text, a)."""
+    """The case with spacing a / n [m] for every body and boundary layers three spacings thick (every coordinate
+    written as -3 old spacings, or as a coordinate of the water's far corner plus 3 old spacings, moves with the
+    spacing); returns (text, a)."""
     with open(path) as f:
         text = f.read()
     data = tomllib.loads(text)
@@ -50,14 +52,19 @@ def case_text(path, n):
     old_dx = float(water["spacing"])
     dx = a / n
     text = with_spacing(text, dx)
-    # the boundary layers: every coordinate written as -3 old spacings becomes -3 new ones
-    target = -3.0 * old_dx
+    # the boundary layers: every coordinate written as -3 old spacings becomes -3 new ones, and one written as a
+    # coordinate c of the water's far corner plus 3 old spacings becomes c + 3 new ones (3D side walls)
+    moves = {-3.0 * old_dx: -3.0 * dx}
+    moves.update({float(c) + 3.0 * old_dx: float(c) + 3.0 * dx for c in water["shape"]["max"]})
 
     def swap(m):
         v = float(m.group(0))
-        return repr(-3.0 * dx) if abs(v - target) < 1e-9 * abs(target) else m.group(0)
+        for old, new in moves.items():
+            if abs(v - old) < 1e-9 * abs(old):
+                return repr(new)
+        return m.group(0)
 
-    text = re.sub(r"(?<![\w.])-[0-9]+\.?[0-9]*(?:[eE][-+]?[0-9]+)?", swap, text)
+    text = re.sub(r"(?<![\w.])-?[0-9]+\.?[0-9]*(?:[eE][-+]?[0-9]+)?", swap, text)
     return text, a
 
 
@@ -85,7 +92,11 @@ def surge_front(path, n, t_end_T=3.5, samples=70, device=None, precision=None):
         Z.append(float(sim.state.x.numpy()[water, 0].max()) / a)
     d = s.diagnostics()
     x = sim.state.x.numpy()
-    inside = bool(np.all(x[water, 1] > -0.5 * case.spacing) and np.all(x[water, 0] > -0.5 * case.spacing))
+    up = sim.model.dim - 1  # the vertical axis (y in 2D, z in 3D); in 3D the channel's side walls bound y
+    inside = bool(np.all(x[water, up] > -0.5 * case.spacing) and np.all(x[water, 0] > -0.5 * case.spacing))
+    if sim.model.dim == 3:
+        width = float(tomllib.loads(text)["bodies"][0]["shape"]["max"][1])
+        inside = inside and bool(np.all(x[water, 1] > -0.5 * case.spacing) and np.all(x[water, 1] < width + 0.5 * case.spacing))
     row = {"resolution": n, "spacing_mm": case.spacing * 1e3, "particles": sim.model.n, "steps": s.step,
            "wall_s": time.perf_counter() - t0, "stopped": s.trip()["reason"] if s.trip() else "",
            "no_leak": inside, "energy_error": (d["total"] - d["external_work"] - e0["total"]) / abs(e0["total"]),
