@@ -7,7 +7,9 @@ The water (weakly compressible) meets the total-Lagrangian plate and the tank's 
 plate's clamped ends and bonded to them) through the contact stage, so the plate carries the water's weight as the
 contact's pressure. Plate: 6 mm thick,
 span L = 120 mm clamped at both ends, E 13.4 MPa, nu 0.3; water 30 mm deep. Beam theory for a clamped-clamped plate
-under the uniform load q = rho g h: w_mid = q L^4 / (384 D), D = E t^3 / (12 (1 - nu^2)) (0.600 mm). The water is
+under the uniform load of the water and the plate's own weight, q = rho g h + rho_p g t: w_mid = q L^4 / (384 D),
+D = E t^3 / (12 (1 - nu^2)) (0.720 mm), plus the Timoshenko shear term q L^2 / (8 k G t) (together 0.744 mm,
+`beam_deflection`; the Euler-Bernoulli ratio is reported beside it). The water is
 released at rest, so the plate oscillates about its static deflection; the static value is the w_s of a least-squares
 fit of w(t) = w_s + A exp(-lambda t) cos(omega t + phi) to the mid-span deflection over the last two thirds of
 the record (the first third holds the water's fall onto the plate and its sloshing).
@@ -26,10 +28,17 @@ __all__ = ["case_text", "beam_deflection", "static_deflection", "run", "main"]
 T_PLATE, SPAN, DEPTH, E, NU, RHO_PLATE = 6.0e-3, 0.12, 0.03, 13.4e6, 0.3, 1000.0
 
 
-def beam_deflection():
-    """Mid-span deflection [m] of the clamped-clamped plate under the water's weight (plane strain)."""
+def beam_deflection(shear=True, self_weight=True):
+    """Mid-span deflection [m] of the clamped-clamped plate (plane strain) under the water's weight and, with
+    `self_weight`, its own (gravity acts on the plate too: rho_p g t is a fifth of the water's rho g h here):
+    q L^4 / (384 D), D = E t^3 / (12 (1 - nu^2)), plus with `shear` the Timoshenko shear term q L^2 / (8 k G t),
+    k = 5/6, G = E / (2 (1 + nu)) (3.4 % of the bending term at L/t = 20)."""
+    q = 1000.0 * 9.81 * DEPTH + (RHO_PLATE * 9.81 * T_PLATE if self_weight else 0.0)
     D = E * T_PLATE**3 / (12.0 * (1.0 - NU**2))
-    return 1000.0 * 9.81 * DEPTH * SPAN**4 / (384.0 * D)
+    w = q * SPAN**4 / (384.0 * D)
+    if shear:
+        w += q * SPAN**2 / (8.0 * (5.0 / 6.0) * E / (2.0 * (1.0 + NU)) * T_PLATE)
+    return w
 
 
 def case_text(layers=4, end_time=0.4):
@@ -169,6 +178,7 @@ def run(layers, end_time=0.4, device=None, samples_per_s=400, log=print):
     wb = beam_deflection()
     summary = {"layers": layers, "spacing_mm": dx * 1e3, "particles": sim.model.n, "steps": s.step,
                "t_end": s.time, "w_static_mm": ws_ * 1e3, "w_beam_mm": wb * 1e3, "ratio": ws_ / wb,
+               "ratio_euler_bernoulli": ws_ / beam_deflection(shear=False),
                "period_ms": 2e3 * np.pi / om, "decay_per_s": lam, "fit_rms_mm": res * 1e3, "water_inside": inside,
                "stopped": s.trip()["reason"] if s.trip() else "", "wall_s": time.perf_counter() - t0,
                "device": str(sim.device)}
