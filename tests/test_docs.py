@@ -120,3 +120,13 @@ def test_guide_python_blocks_use_what_exists(root):
                 elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "sph_warp":
                     assert hasattr(importlib.import_module("sph_warp"), node.attr), f"{name}: no sph_warp.{node.attr}"
     assert blocks >= 2
+
+
+def test_guide_lists_every_study(root):
+    """docs/guide/studies.md has a row for every study `sph-warp study list` knows."""
+    from sph_warp.study_cli import study_names
+
+    with open(os.path.join(root, "docs", "guide", "studies.md")) as f:
+        page = f.read()
+    for name in study_names():
+        assert f"| `{name}` |" in page, name
