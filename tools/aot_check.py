@@ -64,9 +64,9 @@ def main():
     for prec in render.GRID_PRECISIONS:
         mods.append(render._grid_kernels(prec).module)
         for shading in ("none", "cell", "central"):
-            for skip in (True, False):
-                m = render._raycast_kernel(shading, skip, prec).module
-                casts[m.name] = f"ray cast {prec} {shading:7s} skip_empty={skip}"
+            for skip, surface in ((True, False), (False, False), (True, True)):
+                m = render._raycast_kernel(shading, skip, prec, surface).module
+                casts[m.name] = f"ray cast {prec} {shading:7s} skip_empty={skip}" + (" surface" if surface else "")
                 mods.append(m)
     for m in mods:
         wp.compile_aot_module(m, arch=arch, use_ptx=False, module_dir=out)
