@@ -66,7 +66,22 @@ def test_recht_ipson_fit_recovers_its_law():
 
 
 def test_study_needs_a_projectile(tmp_path):
+    """A case without a body named projectile, or whose centre the study cannot rewrite (`center=[...]` without
+    the spaces), is an input error naming the file and the key, and `sph-warp study perforation` exits 2 with it."""
+    from sph_warp.cli import main
+    from sph_warp.errors import InputError
+
+    text = open(_case("plate_normal_2d.toml")).read()
     bad = tmp_path / "bad.toml"
-    bad.write_text(open(_case("plate_normal_2d.toml")).read().replace('name = "projectile"', 'name = "bullet"'))
-    with pytest.raises(ValueError, match="projectile"):
+    bad.write_text(text.replace('name = "projectile"', 'name = "bullet"'))
+    with pytest.raises(InputError, match="projectile") as e:
         shot(str(bad), 3000.0)
+    assert e.value.key == "bodies" and str(bad) in str(e.value)
+    i = text.index("center = [", text.index('name = "projectile"'))
+    tight = tmp_path / "tight.toml"
+    tight.write_text(text[:i] + "center=[" + text[i + len("center = ["):])
+    with pytest.raises(InputError) as e:
+        shot(str(tight), 3000.0)
+    assert e.value.key.endswith(".shape.center")
+    assert main(["study", "perforation", "--out", str(tmp_path / "o"), "--case", str(bad), "--velocities", "3000",
+                 "--device", "cpu"]) == 2

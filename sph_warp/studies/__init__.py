@@ -117,14 +117,25 @@ def place_projectile(text, path, dx):
     import re
     import tomllib
 
-    proj = next((b for b in tomllib.loads(text).get("bodies", []) if b["name"] == "projectile"), None)
-    if proj is None or proj["shape"]["type"] not in ("circle", "sphere"):
-        raise ValueError(f"{path}: the study needs a circle or sphere named 'projectile'")
+    from ..errors import InputError
+
+    try:
+        bodies = tomllib.loads(text).get("bodies", [])
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(path, f"is not valid TOML ({e})") from None
+    names = [b.get("name") for b in bodies if isinstance(b, dict)]
+    proj = next((b for b in bodies if isinstance(b, dict) and b.get("name") == "projectile"), None)
+    if proj is None:
+        raise InputError(path, f"the study moves the body named 'projectile'; the case has {names}", key="bodies")
+    k = f"bodies[{names.index('projectile')}].shape"
+    if not isinstance(proj.get("shape"), dict) or proj["shape"].get("type") not in ("circle", "sphere"):
+        raise InputError(path, "the study needs the projectile to be a circle or a sphere", key=f"{k}.type")
     c = list(proj["shape"]["center"])
     num = r"\s*[-+0-9.eE]+\s*"
     pat = re.compile(re.escape("center = [") + ",".join([num] * len(c)) + re.escape("]"))
     m = pat.search(text, max(text.find('name = "projectile"'), 0))
     if m is None:
-        raise ValueError(f"{path}: could not find the projectile's center = [...] to move it")
+        raise InputError(path, "the study moves the projectile by rewriting its `center = [x, y(, z)]`; write it so "
+                               "(with the spaces around =) in the case file", key=f"{k}.center")
     c[-1] = proj["shape"]["radius"] + 1.5 * dx
     return text[:m.start()] + "center = [" + ", ".join(repr(float(v)) for v in c) + "]" + text[m.end():], proj

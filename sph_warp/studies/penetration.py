@@ -58,7 +58,12 @@ def case_text(path, spacing=None, alpha=None, beta=None, contact_distance=None, 
     dim = data["simulation"].get("dimension", 3)
     proj = next((b for b in data.get("bodies", []) if b["name"] == "projectile"), None)
     if proj is None or not proj.get("rigid", False):
-        raise ValueError(f"{path}: the penetration study needs a rigid sphere or circle named 'projectile'")
+        from ..errors import InputError
+
+        names = [b.get("name") for b in data.get("bodies", [])]
+        key = "bodies" if proj is None else f"bodies[{names.index('projectile')}].rigid"
+        raise InputError(path, "the penetration study needs a rigid sphere or circle named 'projectile' "
+                               "(rigid = true)", key=key)
     text = with_spacing(text, spacing)
     text, _ = place_projectile(text, path, spacing if spacing is not None else proj["spacing"])
     for key, val in (("alpha", alpha), ("beta", beta)):

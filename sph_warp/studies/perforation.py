@@ -45,7 +45,10 @@ def _case_text(path, spacing=None):
     dim = data["simulation"].get("dimension", 3)
     bodies = {b["name"]: b for b in data.get("bodies", [])}
     if "projectile" not in bodies or len(bodies) < 2:
-        raise ValueError(f"{path}: the perforation study needs a body named 'projectile' and a target body")
+        from ..errors import InputError
+
+        raise InputError(path, f"the perforation study needs a body named 'projectile' and a target body; the case "
+                               f"has {sorted(bodies)}", key="bodies")
     text = with_spacing(text, spacing)
     text, proj = place_projectile(text, path, spacing if spacing is not None else bodies["projectile"]["spacing"])
     return text, dim, proj
