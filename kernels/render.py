@@ -395,6 +395,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
 
     - particle_volume(m, rho) -> V = m / rho [m^3] (m^2 in 2D)
     - cast_int(src int32) -> real (material ids)
+    - gather(idx, x, f, V) -> the particles idx (some bodies) of x, f, V
     - strided_sample(f, stride) -> out[i] = f[i stride] (float32)
     - bounding_box(x, n, chunk) -> out[0:3] = min, out[3:6] = max [m] (float32)
     - bin_particles(x, ...) -> sort cell (BRICK^3 nodes) of each particle, its rank in the cell, the counts
@@ -422,6 +423,17 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
     def cast_int(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=real)):
         i = wp.tid()
         dst[i] = real(src[i])
+
+    @wp.kernel(module=module)
+    def gather(idx: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), f: wp.array(dtype=real),
+               vol: wp.array(dtype=real), xo: wp.array(dtype=vec3), fo: wp.array(dtype=real),
+               vo: wp.array(dtype=real)):
+        """Entry i of the outputs is particle idx[i]'s (the particles of the bodies a view draws)."""
+        i = wp.tid()
+        j = idx[i]
+        xo[i] = x[j]
+        fo[i] = f[j]
+        vo[i] = vol[j]
 
     @wp.kernel(module=module)
     def strided_sample(f: wp.array(dtype=real), stride: int, out: wp.array(dtype=wp.float32)):
@@ -666,7 +678,7 @@ def make_splat_kernels(kind, dim, real, module, node=wp.vec2f):
                                         add_node(sums, k, j, gs + l, wp.vec2f(s0[l], ws[l]))
                             gs += G
 
-    return SimpleNamespace(vec3=vec3, vec4=vec4, particle_volume=particle_volume, cast_int=cast_int,
+    return SimpleNamespace(vec3=vec3, vec4=vec4, particle_volume=particle_volume, cast_int=cast_int, gather=gather,
                            strided_sample=strided_sample, bounding_box=bounding_box, bin_particles=bin_particles,
                            place_particles=place_particles, macro_ranges=macro_ranges, value_bounds=value_bounds,
                            scatter=scatter, module=module)

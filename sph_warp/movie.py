@@ -31,7 +31,7 @@ from .render import (CHUNK, Camera, TransferFunction, VolumeRenderer, _splat_ker
                      check_grid_precision, shading_mode)
 
 __all__ = ["FIELDS", "VIEW_STYLES", "FrameSettings", "FieldRenderer", "MovieObserver", "sim_fields", "render_result",
-           "default_range", "case_info", "check_field", "impact_direction", "impact_view", "slice_plane", "SAMPLE"]
+           "default_range", "case_info", "check_field", "body_selection", "impact_direction", "impact_view", "slice_plane", "SAMPLE"]
 
 # name -> (unit, colour map)
 FIELDS = {
@@ -76,6 +76,7 @@ class FrameSettings:
     slice: the plane of the slice style, an axis "x" | "y" | "z" or (axis, position [m]); None: the axis
         closest to the camera's line of sight, through the centre of the grid box.
     walls: draw the case's walls (surface style).
+    bodies: names of the bodies to draw (None: all), e.g. the water of a tank without its walls.
 
     Without a camera the view looks across the impact (see `impact_direction`): from the side, 15 degrees
     above the plane of the motion, with the motion running left to right, or from the front, 12 degrees up,
@@ -103,12 +104,19 @@ class FrameSettings:
     style: str = "surface"
     slice: object = None
     walls: bool = True
+    bodies: tuple = None
 
     def __post_init__(self):
         check_field(self.field)
         if self.style not in VIEW_STYLES:
             raise ValueError(f"style must be one of {', '.join(VIEW_STYLES)}, got {self.style!r}")
         self.slice = slice_plane(self.slice)
+        if self.bodies is not None:
+            if isinstance(self.bodies, str):
+                self.bodies = tuple(b.strip() for b in self.bodies.split(",") if b.strip())
+            self.bodies = tuple(str(b) for b in self.bodies)
+            if not self.bodies:
+                raise ValueError("bodies must name at least one body (None draws them all)")
         self.shading = shading_mode(self.shading)
         if (self.resolution is not None and self.resolution < 2) or self.width < 1 or self.height < 1:
             raise ValueError("resolution must be >= 2 and the image at least 1 x 1 pixels")
@@ -237,6 +245,19 @@ def case_info(case=None, text=None):
             "impact": impact_direction([v for v in vel if v is not None], wl)}
 
 
+def body_selection(bodies, body_id, body_names, where="--bodies"):
+    """Indices of the particles of the named bodies (None for None: every particle); InputError naming `where`
+    for a name the scene does not have."""
+    if bodies is None:
+        return None
+    names = [str(n) for n in body_names]
+    unknown = [b for b in bodies if b not in names]
+    if unknown:
+        raise InputError(where, f"no body {unknown[0]!r}; the bodies are {', '.join(names)}")
+    ids = [names.index(b) for b in bodies]
+    return np.flatnonzero(np.isin(np.asarray(body_id), ids)).astype(np.int32)
+
+
 def impact_direction(velocities, walls):
     """Unit direction of a scene's impact: that of the fastest body's initial velocity [m/s], or against the
     first wall's normal when nothing moves (a moving wall); None for a scene at rest without walls."""
@@ -321,9 +342,17 @@ class FieldRenderer:
     Attributes `renderer` (VolumeRenderer), `tf` (TransferFunction) and `camera` (Camera) may be edited.
     """
 
-    def __init__(self, settings, dim, h, kernel, x0, info=None, device=None):
+    def __init__(self, settings, dim, h, kernel, x0, info=None, device=None, select=None):
         if kernel not in KERNELS:
             raise ValueError(f"unknown smoothing kernel {kernel!r}")
+        # the particles drawn (indices, e.g. of some bodies: see body_selection), or None for all
+        self.select = None
+        if select is not None:
+            select = np.asarray(select, dtype=np.int32)
+            if select.size == 0:
+                raise ValueError("the selection of particles to draw is empty")
+            x0 = np.asarray(x0)[select]
+            self.select = wp.array(select, dtype=wp.int32, device=device)
         self.settings = s = settings
         self.dim = int(dim)
         self.h = float(h)
@@ -399,14 +428,21 @@ class FieldRenderer:
         real = getattr(x.dtype, "_wp_scalar_type_", x.dtype)
         k = _splat_kernels(self.kernel, self.dim, real, s.precision)
         r = self.renderer
-        if s.bounds == "follow":
-            b = self._reduce(k.bounding_box, x, [BIG] * 3 + [-BIG] * 3)
-            lo, hi = box_around(np.array([b[0:3], b[3:6]], dtype=np.float64), self.h, s.margin, self.dim)
-            r.set_bounds(lo, hi)
         if values.dtype == wp.int32:
             cast = r.scratch_array("field_values", values.shape[0], real)
             wp.launch(k.cast_int, dim=values.shape[0], inputs=[values], outputs=[cast], device=self.device)
             values = cast
+        if self.select is not None:
+            m = self.select.shape[0]
+            xs, fs, vs = (r.scratch_array("sel_x", m, k.vec3), r.scratch_array("sel_f", m, real),
+                          r.scratch_array("sel_v", m, real))
+            wp.launch(k.gather, dim=m, inputs=[self.select, x, values, volume], outputs=[xs, fs, vs],
+                      device=self.device)
+            x, values, volume = xs, fs, vs
+        if s.bounds == "follow":
+            b = self._reduce(k.bounding_box, x, [BIG] * 3 + [-BIG] * 3)
+            lo, hi = box_around(np.array([b[0:3], b[3:6]], dtype=np.float64), self.h, s.margin, self.dim)
+            r.set_bounds(lo, hi)
         if s.vrange is not None:
             vmin, vmax = s.vrange
         else:
@@ -502,8 +538,9 @@ class MovieObserver:
         self._t_first = self._t_last = None
 
     def _setup(self, sim):
+        select = body_selection(self.settings.bodies, sim.model.body_id.numpy(), sim.model.body_names)
         self._renderer = FieldRenderer(self.settings, sim.model.dim, sim.model.h, sim.case.simulation["kernel"],
-                                       sim.state.x.numpy(), case_info(sim.case), sim.device)
+                                       sim.state.x.numpy(), case_info(sim.case), sim.device, select)
 
     def __call__(self, sim):
         import cv2
@@ -667,6 +704,11 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
             raise InputError(path, f"cannot read frame {idx} ({e}); keep the index and its frames folder together",
                              key=f"frames/{name}") from None
         names = f["particles"].attrs.get("material_names") if "particles" in f else None
+        select = None
+        if s.bodies is not None:
+            if "particles" not in f or "body_id" not in f["particles"]:
+                raise InputError(path, "the file records no bodies (an older sph-warp wrote it)", key="particles/body_id")
+            select = body_selection(s.bodies, f["particles/body_id"][:], f["particles"].attrs["body_names"])
     info = case_info(text=attrs.get("case"))
     if names is not None and len(names):
         info["n_materials"] = len(names)
@@ -684,5 +726,5 @@ def render_result(h5_path, frame=-1, field=None, device=None, view=None, **setti
     wp.launch(k.particle_volume, dim=len(x), inputs=[wp.array(mass.astype(npr), dtype=real, device=device),
                                                      wp.array(rho.astype(npr), dtype=real, device=device)],
               outputs=[vol], device=device)
-    fr = FieldRenderer(s, dim, h, kernel, x0, info, device)
+    fr = FieldRenderer(s, dim, h, kernel, x0, info, device, select)
     return fr.frame(xa, va, vol, t, wall_points)

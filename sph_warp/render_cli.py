@@ -31,6 +31,8 @@ def _add_view_arguments(p, render=False):
     p.add_argument("--slice", default=None, metavar="AXIS[,POS]",
                    help="the plane of --style slice: x, y or z, at POS [m] (default: the axis nearest the line of "
                         "sight, through the middle of the bodies); implies --style slice")
+    p.add_argument("--bodies", default=None, metavar="NAME[,NAME]",
+                   help="draw only these bodies (e.g. the water, not its tank; default: all)")
     p.add_argument("--camera", default=None, metavar="AZ,EL[,DIST]",
                    help="orbit camera: azimuth and elevation [deg] about z, distance [m] (default: across the "
                         "impact direction, fitted to the bodies)")
@@ -166,6 +168,11 @@ def _settings(args, given_only=False):
             raise InputError("--slice", f"draws a slice; it cannot go with --style {args.style}")
     elif opt("style") is not None:
         out["style"] = opt("style")
+    if getattr(args, "bodies", None) is not None:
+        names = tuple(b.strip() for b in args.bodies.split(",") if b.strip())
+        if not names:
+            raise InputError("--bodies", "name at least one body")
+        out["bodies"] = names
     return out
 
 

@@ -866,3 +866,31 @@ def test_render_cli_style_and_slice_options(tmp_path):
         _settings(ns)
     ns.slice, ns.style = None, None
     assert _settings(ns)["style"] == "surface"
+
+
+def test_bodies_option_draws_only_the_named_bodies():
+    """A view of some bodies splats only their particles: with two spheres side by side and the view of one, the
+    image is opaque where that sphere projects and empty where the other would; the camera and the box are fitted
+    to the drawn body. An unknown body name is an input error that lists the bodies."""
+    from sph_warp.movie import FieldRenderer, FrameSettings, body_selection
+
+    dx, h = 1.0e-3, 1.3e-3
+    a = lattice_sphere(4.0e-3, dx, center=(-6.0e-3, 0.0, 0.0))
+    b = lattice_sphere(4.0e-3, dx, center=(6.0e-3, 0.0, 0.0))
+    x = np.concatenate([a, b])
+    body_id = np.r_[np.zeros(len(a), np.int32), np.ones(len(b), np.int32)]
+    sel = body_selection(("a",), body_id, ["a", "b"])
+    assert np.array_equal(sel, np.arange(len(a)))
+    with pytest.raises(InputError, match="the bodies are a, b"):
+        body_selection(("c",), body_id, ["a", "b"])
+    fr = FieldRenderer(FrameSettings(field="pressure", vrange=(0.0, 1.0), width=64, height=48, shading="none",
+                                     camera=(-90.0, 0.0, 0.05)), 3, h, "cubic_spline", x, None, "cpu", sel)
+    vec3 = wp.types.vector(3, dtype=wp.float64)
+    fr.update(wp.array(x, dtype=vec3, device="cpu"), wp.array(np.full(len(x), 0.5), dtype=wp.float64, device="cpu"),
+              wp.array(np.full(len(x), dx**3), dtype=wp.float64, device="cpu"))
+    img = fr.renderer.render(fr.camera, fr.tf, 64, 48, shading=False, style="surface").numpy()
+    assert np.allclose(fr.camera.target, [-6.0e-3, 0.0, 0.0], atol=0.6e-3)  # fitted to body a
+    ba = impact_parameters(fr.camera, 64, 48, center=(-6.0e-3, 0.0, 0.0))
+    bb = impact_parameters(fr.camera, 64, 48, center=(6.0e-3, 0.0, 0.0))
+    assert img[..., 3][ba < 3.0e-3].min() >= 250
+    assert img[..., 3][bb < 3.0e-3].max() == 0

@@ -1,12 +1,14 @@
 """Pictures for the README and the guide, made from the project's own runs (CPU, about 12 minutes):
 
-    python3 tools/readme_images.py [OUT_DIR] [--only quickstart,head,perforation,dambreak] [--runs DIR]
+    python3 tools/readme_images.py [OUT_DIR] [--only quickstart,head,dambreak3d,perforation,dambreak] [--runs DIR]
                                    (default docs/images; --runs: render an earlier call's results again)
 
 - quickstart.png, quickstart.mp4: cases/quickstart.toml rendered by sph_warp's own ray caster: the von Mises
   stress on the ball's surface at 40 us and the plastic strain on the slice through its middle; the movie of the
   von Mises stress (41 frames).
 - dambreak.mp4: cases/dambreak_2d.toml at a/40, the water's pressure to t = 0.2 s (T = 3.7), one frame every 4 ms.
+- dambreak_3d.png, dambreak_3d.mp4: cases/dambreak_3d.toml at a/15, the water's surface coloured by pressure over the
+  floor and the back wall (the side walls are not drawn), T = 1 and 2; the movie one frame every 5 ms.
 - head.png, head.mp4: cases/head_simple.toml at 4 mm (about 30 000 particles), the first 0.8 ms of the blow:
   the pressure on the head's surface and on the mid-sagittal slice at the coup peak, coloured over the brain's range
   (the skull saturates at the contact); the movie (21 frames).
@@ -88,7 +90,38 @@ def rendered_pictures(out, which, runs=None):
             text = re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 0.004", text, count=1)
             res = _run(text, "dambreak_2d", tmp)
         dambreak_movie(res, out)
+    if "dambreak3d" in which:
+        res = os.path.join(tmp, "dambreak_3d.h5")
+        if runs is None:
+            from sph_warp.studies.dambreak import case_text as db_text
+
+            text, _ = db_text(os.path.join(ROOT, "cases", "dambreak_3d.toml"), 15)
+            text = re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 0.005", text, count=1)
+            res = _run(text, "dambreak_3d", tmp)
+        dambreak_3d_pictures(res, out)
     print(f"runs in {tmp}")
+
+
+def dambreak_3d_pictures(res, out):
+    """dambreak_3d.png and .mp4: the 3D column's water, floor and back wall (the side walls left out so that the
+    water shows), surface style coloured by pressure."""
+    import h5py
+
+    from sph_warp.movie import render_result
+    from sph_warp.render import write_image
+
+    with h5py.File(res) as f:
+        names = sorted(f["frames"])
+        times = np.array([float(f["frames"][k].attrs["time"]) for k in names])
+    view = dict(bodies=("water", "floor", "back_wall"), vrange=(0.0, 1.2e3), bounds="fixed", camera=(-60.0, 25.0))
+    scale = np.sqrt(2.0 * 9.81 / 0.05715)
+    picks = [int(np.argmin(np.abs(times * scale - T))) for T in (1.0, 2.0)]
+    still = [render_result(res, i, "pressure", device="cpu", width=560, height=360, shading="central", **view)
+             for i in picks]
+    write_image(os.path.join(out, "dambreak_3d.png"), _side_by_side(still))
+    _movie(os.path.join(out, "dambreak_3d.mp4"),
+           [render_result(res, i, "pressure", device="cpu", width=480, height=300, **view) for i in range(len(names))],
+           12.0)
 
 
 def dambreak_movie(res, out):
