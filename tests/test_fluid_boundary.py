@@ -109,7 +109,7 @@ def test_coarse_dam_break_front_at_T2(device):
     """Martin & Moyce's column (cases/dambreak_2d.toml at a/20): the surge front at T = t sqrt(2g/a) = 2 lies within 10 %
     of both measured series (a = 1.125 in: Z = 2.35 by interpolation; 2.25 in: 2.29), no water leaves the tank and the
     energy balance closes. The simulated front runs ahead of the measurements, and further ahead as the spacing
-    falls (docs/studies/dambreak_cpu: 3.7, 9.4, 12.4 % at a/10, a/20, a/40 against the 2.25 in series)."""
+    falls (docs/studies/dambreak_cpu: 3.5, 8.8, 12.1 % at a/10, a/20, a/40 against the 2.25 in series)."""
     import os
 
     from sph_warp.studies.dambreak import reference, surge_front

@@ -42,8 +42,9 @@ def case_text(dx=0.01, end_time=1.0):
 #
 # Weakly compressible water (Tait, c0 = 10 sqrt(2 g 0.55 m)), delta-SPH (Fourtakas et al. 2019), the Monaghan
 # viscosity as the laminar term; the tank walls and the box are three layers of fixed boundary particles
-# (`fixed = true`, the dynamic boundary of Crespo et al. 2007) bonded to the water. The probe `box_front` records the
-# pressure of the box's outer layer of boundary particles around z = 0.021 m on the face at x = 0.8245 m.
+# (`fixed = true`, the dynamic boundary of Crespo et al. 2007; their pressure floored at 0: a wall pushes, never
+# pulls) bonded to the water. The probe `box_front` records the pressure of the box's outer layer of boundary
+# particles around z = 0.021 m on the face at x = 0.8245 m.
 
 [simulation]
 name = "dambreak_obstacle_3d"
@@ -67,6 +68,12 @@ density = 1000.0
 shear_modulus = 0.0
 eos = {{ type = "tait", sound_speed = {c0:.2f}, gamma = 7.0 }}
 
+[materials.wall]               # the boundary particles: the same water, but a wall pushes and never pulls (p >= 0)
+density = 1000.0
+shear_modulus = 0.0
+eos = {{ type = "tait", sound_speed = {c0:.2f}, gamma = 7.0 }}
+min_pressure = 0.0
+
 [[bodies]]
 name = "water"
 material = "water"
@@ -76,7 +83,7 @@ bonded_to = {walls!r}
 
 [[bodies]]
 name = "floor"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [{-b!r}, {-b!r}, {-b!r}], max = [{L + b!r}, {Wd + b!r}, 0.0] }}
 spacing = {dx!r}
@@ -84,7 +91,7 @@ bonded_to = {walls[1:]!r}
 
 [[bodies]]
 name = "wall_x0"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [{-b!r}, {-b!r}, 0.0], max = [0.0, {Wd + b!r}, {Hh!r}] }}
 spacing = {dx!r}
@@ -92,7 +99,7 @@ bonded_to = ["wall_y0", "wall_y1"]
 
 [[bodies]]
 name = "wall_x1"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [{L!r}, {-b!r}, 0.0], max = [{L + b!r}, {Wd + b!r}, {Hh!r}] }}
 spacing = {dx!r}
@@ -100,21 +107,21 @@ bonded_to = ["wall_y0", "wall_y1"]
 
 [[bodies]]
 name = "wall_y0"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [0.0, {-b!r}, 0.0], max = [{L!r}, 0.0, {Hh!r}] }}
 spacing = {dx!r}
 
 [[bodies]]
 name = "wall_y1"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [0.0, {Wd!r}, 0.0], max = [{L!r}, {Wd + b!r}, {Hh!r}] }}
 spacing = {dx!r}
 
 [[bodies]]
 name = "box"
-material = "water"
+material = "wall"
 fixed = true
 shape = {{ type = "box", min = [0.6635, 0.2955, 0.0], max = [0.8245, 0.6985, 0.161] }}
 spacing = {dx!r}
