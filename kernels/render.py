@@ -253,6 +253,12 @@ def _make_sampling(module, node=wp.vec2f):
         return wp.uint8(int(wp.clamp(c, 0.0, 1.0) * 255.0 + 0.5))
 
     @wp.func(module=module)
+    def edge_ramp(den: float):
+        """The bodies' edge as a coverage in [0, 1]: 0 where the Shepard sum S1 is below 0.35, 1 above 0.65 (the
+        S1 = 1/2 surface, half a spacing outside the outermost particles), linear between."""
+        return wp.clamp((den - 0.35) / 0.3, 0.0, 1.0)
+
+    @wp.func(module=module)
     def decoding(bounds: wp.array(dtype=wp.float32)):
         """(f0, scale) of the grid's value encoding (see "The grid"): a field value is f0 + scale S0/S1. From
         the bounds [lo, hi] of the values: (lo, hi - lo); (0, 1) when lo > hi (no value), scale 1 when hi = lo,
@@ -284,7 +290,7 @@ def _make_sampling(module, node=wp.vec2f):
 
     return SimpleNamespace(axis_cell=axis_cell, at=at, corners=corners, sample=sample, sample_grad=sample_grad,
                            sample_cell=sample_cell, sample_scalar=sample_scalar, classify=classify, to_u8=to_u8,
-                           decoding=decoding, encoded_range=encoded_range)
+                           decoding=decoding, encoded_range=encoded_range, edge_ramp=edge_ramp)
 
 
 # ---------------------------------------------------------------------------------------------------- splat
@@ -834,7 +840,7 @@ def make_grid_kernels(module, node=wp.vec2f):
                 c, dop = f.classify(tf, s[0] / s[1], vmin_e, inv_e)
                 cov = wp.min(s[1], 1.0)
                 if sharp != 0:
-                    cov = wp.clamp((s[1] - 0.35) / 0.3, 0.0, 1.0)
+                    cov = f.edge_ramp(s[1])
                 rgb = cov * wp.vec3(c[0], c[1], c[2]) + (1.0 - cov) * background
         img[py, px, 0] = f.to_u8(rgb[0])
         img[py, px, 1] = f.to_u8(rgb[1])
@@ -1020,7 +1026,7 @@ def make_raycast_kernel(shading, skip_empty, module, node=wp.vec2f, surface=Fals
             s = f.sample(sums, g, dims)
         den = s[1]
         if wp.static(surface):
-            ramp = wp.clamp((den - 0.35) / 0.3, 0.0, 1.0)
+            ramp = f.edge_ramp(den)
             if ramp > 0.0:
                 c, dop = f.classify(tf, s[0] / den, vmin, inv_range)
                 alpha = 1.0 - wp.exp(-extinction * ramp * step)

@@ -35,17 +35,22 @@ def bench_case_text(n1, precision="f32", kernel="cubic_spline", formulation="upd
     """The benchmark's case: the naive baseline's cube (see the module docstring) of n1^3 particles."""
     dx = 1.0e-3
     L = n1 * dx
-    if formulation == "fluid":
-        return f"""
+    fluid = formulation == "fluid"
+    head = f"""
 [simulation]
-name = "bench_fluid_{n1}"
+name = "bench_{'fluid_' if fluid else ''}{n1}"
 dimension = 3
 end_time = 1.0
 time_step = 1.0e-8
 precision = "{precision}"
 kernel = "{kernel}"
 smoothing_ratio = 1.3
-gravity = [0.0, 0.0, -9.81]
+"""
+    cube = f"""shape = {{ type = "box", min = [0.0, 0.0, 0.0], max = [{L}, {L}, {L}] }}
+spacing = {dx}
+"""
+    if fluid:
+        return head + f"""gravity = [0.0, 0.0, -9.81]
 density_ratio_range = [0.01, 100.0]
 
 [artificial_viscosity]
@@ -63,19 +68,8 @@ eos = {{ type = "tait", sound_speed = 50.0, gamma = 7.0 }}
 [[bodies]]
 name = "water"
 material = "water"
-shape = {{ type = "box", min = [0.0, 0.0, 0.0], max = [{L}, {L}, {L}] }}
-spacing = {dx}
-"""
-    return f"""
-[simulation]
-name = "bench_{n1}"
-dimension = 3
-end_time = 1.0
-time_step = 1.0e-8
-precision = "{precision}"
-kernel = "{kernel}"
-smoothing_ratio = 1.3
-density_ratio_range = [0.01, 100.0]
+""" + cube
+    return head + f"""density_ratio_range = [0.01, 100.0]
 
 [artificial_viscosity]
 alpha = 1.0
@@ -90,9 +84,7 @@ yield_stress = 1.0e5
 [[bodies]]
 name = "cube"
 material = "gel"
-shape = {{ type = "box", min = [0.0, 0.0, 0.0], max = [{L}, {L}, {L}] }}
-spacing = {dx}
-formulation = "{formulation}"
+""" + cube + f"""formulation = "{formulation}"
 """
 
 
@@ -175,13 +167,10 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     return out
 
 
-FRAME_FIELDS = ("x", "v", "rho", "p", "s", "eps_p", "e")
-
-
 def _frame_slowdown(sim, every):
-    """Wall time of 2 `every` steps with the fields of a frame copied to the host after each `every`, over the
-    same steps without: the slowdown a run writing a frame every `every` steps pays for the copies (the files'
-    writing, on the host, is not counted)."""
+    """Wall time of 2 `every` steps with a frame's fields copied to the host after each `every` (what a run
+    hands its writer: Simulation.frame_fields, diagnostics included), over the same steps without: the slowdown a
+    run writing a frame every `every` steps pays for the copies (the files' writing, on the host, is not counted)."""
     s = sim.solver
 
     def run(copy):
@@ -190,8 +179,7 @@ def _frame_slowdown(sim, every):
         for _ in range(2):
             s.advance(1.0, max_steps=every)
             if copy:
-                for name in FRAME_FIELDS:
-                    getattr(sim.state, name).numpy()
+                sim.frame_fields()
         wp.synchronize_device(sim.device)
         return time.perf_counter() - t0
 

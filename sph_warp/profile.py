@@ -101,17 +101,8 @@ def _host_steps(solver, steps):
     """`steps` steps from the host, one at a time (no CUDA graph), as Solver._run_steps does without one; the
     device's stepping control is armed for them (target time far ahead, a step budget of `steps`), so every
     kernel does its work; raises RuntimeError if the device stopped stepping (a watchdog trip)."""
-    from .solver import CTRL, ISTATE
-
-    c = solver.ctrl.numpy()
-    c[CTRL.T_TARGET] = 1.0e30
-    solver.ctrl.assign(c)
-    ist = solver.istate.numpy()
-    ist[ISTATE.CALL_STEPS] = 0
-    ist[ISTATE.MAX_CALL_STEPS] = steps
-    solver.istate.assign(ist)
+    step0 = solver.arm(1.0e30, steps)
     solver.cond.fill_(1)
-    step0 = solver.step
     for _ in range(steps):
         solver._step_body()
     if solver.step - step0 != steps:

@@ -12,7 +12,7 @@ import os
 import sys
 
 from .errors import EXIT_OK, InputError
-from .movie import FIELDS, MovieObserver, check_field
+from .movie import FIELDS, VIEW_STYLES, MovieObserver, check_field
 from .render import GRID_PRECISIONS
 
 __all__ = ["add_run_arguments", "make_observers", "close_observers", "add_render_command", "cmd_render",
@@ -25,7 +25,7 @@ def _add_view_arguments(p, render=False):
     p.add_argument("--field", default=None,
                    help=f"field to render: {', '.join(FIELDS)} (default von_mises"
                         + ("; with --view the movie's)" if render else ")"))
-    p.add_argument("--style", default=None, choices=("surface", "volume", "slice"),
+    p.add_argument("--style", default=None, choices=VIEW_STYLES,
                    help="3D frames: surface (default: the bodies' surfaces coloured by the field, and the walls), "
                         "volume (the field as a translucent volume) or slice (the field on a plane, see --slice)")
     p.add_argument("--slice", default=None, metavar="AXIS[,POS]",

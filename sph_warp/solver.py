@@ -273,14 +273,7 @@ class Solver:
         tol = 1.0e-9 * max(c[CTRL.DT_NATURAL], 0.0)
         if c[CTRL.T] >= t_target - tol:
             return 0
-        # write the target and reset the per-call counter on the device (outside any graph)
-        c[CTRL.T_TARGET] = t_target
-        self.ctrl.assign(c)
-        ist = self.istate.numpy()
-        step0 = int(ist[ISTATE.STEP])
-        ist[ISTATE.CALL_STEPS] = 0
-        ist[ISTATE.MAX_CALL_STEPS] = max_steps
-        self.istate.assign(ist)
+        step0 = self.arm(t_target, max_steps, c)
         while True:
             self.cond.fill_(1)
             self._run_steps()
@@ -297,6 +290,19 @@ class Solver:
             if ist[ISTATE.CALL_STEPS] >= ist[ISTATE.MAX_CALL_STEPS] or self.time >= t_target - tol:
                 break
         return int(self.istate.numpy()[ISTATE.STEP]) - step0
+
+    def arm(self, t_target, max_steps, ctrl=None):
+        """Write the target time [s] and a budget of `max_steps` steps into the device's step control and reset
+        its per-call counter (outside any graph); `ctrl`: the host copy of the control array if one is at hand.
+        Returns the step count before the call."""
+        c = self.ctrl.numpy() if ctrl is None else ctrl
+        c[CTRL.T_TARGET] = t_target
+        self.ctrl.assign(c)
+        ist = self.istate.numpy()
+        ist[ISTATE.CALL_STEPS] = 0
+        ist[ISTATE.MAX_CALL_STEPS] = max_steps
+        self.istate.assign(ist)
+        return int(ist[ISTATE.STEP])
 
     def _run_steps(self):
         """Steps until the device says stop (target time, step budget, watchdog or a host request)."""

@@ -1,4 +1,4 @@
-"""Pictures for the README and the guide, made from the project's own runs (CPU, about 12 minutes):
+"""Pictures for the README and the guide, made from the project's own runs (CPU, about 20 minutes):
 
     python3 tools/readme_images.py [OUT_DIR] [--only quickstart,head,dambreak3d,perforation,dambreak] [--runs DIR]
                                    (default docs/images; --runs: render an earlier call's results again)
@@ -57,48 +57,47 @@ def _run(text, name, out_dir):
     return sim.run(out_dir=out_dir, quiet=True).path
 
 
-def rendered_pictures(out, which, runs=None):
-    """quickstart.png/.mp4 and head.png/.mp4 (see the module docstring) through sph_warp.movie.render_result.
-    `runs`: a folder with the results of an earlier call (renders again without running)."""
+def _quickstart_text():
+    with open(os.path.join(ROOT, "cases", "quickstart.toml")) as f:
+        return f.read().replace("output_interval = 4.0e-6", "output_interval = 1.0e-6")
+
+
+def _head_text():
     import re
-    import tempfile
 
     from sph_warp.studies.head import case_text as head_text
 
+    _, text = head_text("simple", levels=1)
+    text = re.sub(r"end_time = [0-9.eE+-]+", "end_time = 8.0e-4", text, count=1)
+    return re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 4.0e-5", text, count=1)
+
+
+def _dambreak_text(case, n, interval):
+    """The dam-break `case` at a/n with a frame every `interval` [s]."""
+    import re
+
+    from sph_warp.studies.dambreak import case_text as db_text
+
+    text, _ = db_text(os.path.join(ROOT, "cases", case), n)
+    return re.sub(r"output_interval = [0-9.eE+-]+", f"output_interval = {interval!r}", text, count=1)
+
+
+def rendered_pictures(out, which, runs=None):
+    """The ray-cast pictures and movies (see the module docstring) through sph_warp.movie.render_result.
+    `runs`: a folder with the results of an earlier call (renders again without running)."""
+    import tempfile
+
     tmp = runs or tempfile.mkdtemp(prefix="sph_warp_images_")
-    if "quickstart" in which:
-        res = os.path.join(tmp, "quickstart.h5")
-        if runs is None:
-            with open(os.path.join(ROOT, "cases", "quickstart.toml")) as f:
-                text = f.read().replace("output_interval = 4.0e-6", "output_interval = 1.0e-6")
-            res = _run(text, "quickstart", tmp)
-        quickstart_pictures(res, out)
-    if "head" in which:
-        res = os.path.join(tmp, "head_simple.h5")
-        if runs is None:
-            _, text = head_text("simple", levels=1)
-            text = re.sub(r"end_time = [0-9.eE+-]+", "end_time = 8.0e-4", text, count=1)
-            text = re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 4.0e-5", text, count=1)
-            res = _run(text, "head_simple", tmp)
-        head_pictures(res, out)
-    if "dambreak" in which:
-        res = os.path.join(tmp, "dambreak_2d.h5")
-        if runs is None:
-            from sph_warp.studies.dambreak import case_text as db_text
-
-            text, _ = db_text(os.path.join(ROOT, "cases", "dambreak_2d.toml"), 40)
-            text = re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 0.004", text, count=1)
-            res = _run(text, "dambreak_2d", tmp)
-        dambreak_movie(res, out)
-    if "dambreak3d" in which:
-        res = os.path.join(tmp, "dambreak_3d.h5")
-        if runs is None:
-            from sph_warp.studies.dambreak import case_text as db_text
-
-            text, _ = db_text(os.path.join(ROOT, "cases", "dambreak_3d.toml"), 15)
-            text = re.sub(r"output_interval = [0-9.eE+-]+", "output_interval = 0.005", text, count=1)
-            res = _run(text, "dambreak_3d", tmp)
-        dambreak_3d_pictures(res, out)
+    jobs = {  # picture set -> (result name, its case text, what draws it)
+        "quickstart": ("quickstart", _quickstart_text, quickstart_pictures),
+        "head": ("head_simple", _head_text, head_pictures),
+        "dambreak": ("dambreak_2d", lambda: _dambreak_text("dambreak_2d.toml", 40, 0.004), dambreak_movie),
+        "dambreak3d": ("dambreak_3d", lambda: _dambreak_text("dambreak_3d.toml", 15, 0.005), dambreak_3d_pictures),
+    }
+    for key, (name, text, draw) in jobs.items():
+        if key in which:
+            res = os.path.join(tmp, f"{name}.h5") if runs is not None else _run(text(), name, tmp)
+            draw(res, out)
     print(f"runs in {tmp}")
 
 
@@ -181,7 +180,7 @@ def head_pictures(res, out):
            [render_result(res, i, "pressure", device="cpu", **view) for i in range(len(names))], 6.0)
 
 
-def main(out, which=("quickstart", "head", "perforation", "dambreak"), runs=None):
+def main(out, which=("quickstart", "head", "dambreak3d", "perforation", "dambreak"), runs=None):
     os.makedirs(out, exist_ok=True)
     rendered_pictures(out, which, runs)
     if "perforation" in which or "dambreak" in which:
@@ -264,4 +263,4 @@ if __name__ == "__main__":
         runs = args[i + 1]
         del args[i:i + 2]
     main(args[0] if args else os.path.join(ROOT, "docs", "images"),
-         only or ("quickstart", "head", "perforation", "dambreak"), runs)
+         only or ("quickstart", "head", "dambreak3d", "perforation", "dambreak"), runs)
