@@ -63,9 +63,11 @@ def make_verlet_kernels(cfg, core):
     one bond group (`cfg.contact`).
 
     The rows have a fixed width w (pairs a particle, set by the host) and are stored by column: the k-th pair of
-    particle i is nbr[k n + i], counts[i] of them (the ELLPACK layout of sparse matrices on GPUs). The threads of
-    a warp, which hold particles stored side by side, then read one cache line of indices per pair, and a build
-    is one pass over the grid: no count pass and no prefix sum before the fill.
+    particle i is nbr[k, i] (an array of shape (w, n)), counts[i] of them (the ELLPACK layout of sparse matrices on
+    GPUs). The threads of a warp, which hold particles stored side by side, then read one cache line of indices per
+    pair, and a build is one pass over the grid: no count pass and no prefix sum before the fill. Warp computes a
+    2D array's byte offsets in 64 bits, so the rows may hold more than 2^31 pairs in all (a 5e7-particle model
+    holds about 4.5e9); a 1D array's int32 index would not reach them.
 
     One step launches, all gated on the step's cond[0] and on a flag:
       verlet_check   flag[0] = 1 if some |x_i - x_b_i|^2 > half_skin2 [m^2] (x_b: positions at the last build)
@@ -142,20 +144,19 @@ def make_verlet_kernels(cfg, core):
     @wp.kernel(module=module)
     def verlet_fill(grid: wp.uint64, x: wp.array(dtype=vec3), R: real, is_total: wp.array(dtype=wp.int32),
                     group: wp.array(dtype=wp.int32), width: int, gate: int, cond: wp.array(dtype=wp.int32),
-                    flag: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
+                    flag: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
                     x_b: wp.array(dtype=vec3), istate: wp.array(dtype=wp.int32), trip_ids: wp.array(dtype=wp.int32)):
         t = wp.tid()
         if cond[0] == 0 or flag[gate] == 0:
             return
         i = wp.hash_grid_point_id(grid, t)
-        n = counts.shape[0]
         xi = x[i]
         k = int(0)
         if centre(is_total, i):
             for j in wp.hash_grid_query(grid, xi, R):
                 if listed(x, xi, R, is_total, group, i, j):
                     if k < width:
-                        nbr[k * n + i] = j
+                        nbr[k, i] = j
                     k += 1
         if k > width:
             if gate == 0:

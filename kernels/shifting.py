@@ -76,7 +76,7 @@ def make_shifting_kernels(cfg, core):
     def shift_gradient(
         grid: wp.uint64,
         nbr_cnt: wp.array(dtype=wp.int32),
-        nbr: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
         m: wp.array(dtype=real),
         rho: wp.array(dtype=real),
@@ -108,9 +108,8 @@ def make_shifting_kernels(cfg, core):
         gs = vec3()
         div = real(0.0)
         if wp.static(use_list):
-            nl = nbr_cnt.shape[0]
             for kk in range(nbr_cnt[i]):
-                gc, gs, div = shift_pair(i, nbr[kk * nl + i], gi, xi, h, R2, w_dx, r_ac, x, m, rho, is_total, group,
+                gc, gs, div = shift_pair(i, nbr[kk, i], gi, xi, h, R2, w_dx, r_ac, x, m, rho, is_total, group,
                                          gc, gs, div)
         else:
             for j in wp.hash_grid_query(grid, xi, R):

@@ -132,10 +132,12 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     the next pair's index, 1, or index and position, 2, before the current pair is computed; 0 as each iteration
     comes; None: the default)."""
     import dataclasses
+    import gc
 
     from .pipeline import Pipeline
     from .solver import Solver, SolverSettings
 
+    gc.collect()  # the last row's simulation (its arrays hold device memory this row's list is sized against)
     case = parse_case(bench_case_text(n1, precision, kernel, formulation, particle_order, tl_pairs, neighbours, skin),
                       f"<bench {n1}>")
     sim = Simulation(case, device=device)
@@ -143,7 +145,7 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     prefetch = Pipeline.prefetch_pairs if prefetch is None else int(prefetch)
     if (split_stress or grid_cell != 1.0 or tl_sweep != 2 or max_registers or packed != Pipeline.packed_gather
             or block_dim or prefetch != Pipeline.prefetch_pairs):
-        sim.pipeline = dataclasses.replace(Pipeline.from_case(sim.case), split_stress=split_stress, tl_sweep=tl_sweep,
+        sim.pipeline = dataclasses.replace(sim.pipeline, split_stress=split_stress, tl_sweep=tl_sweep,
                                            max_registers=max_registers, packed_gather=packed, block_dim=int(block_dim),
                                            prefetch_pairs=prefetch)
         settings = SolverSettings(sim.case)

@@ -84,7 +84,8 @@ SIMULATION = Table(
                               "step (grid), or a Verlet list of the pairs within (1 + neighbour_skin) x 2h, rebuilt "
                               "on the device only when a particle has moved half the skin (list: fewer candidates "
                               "a step, about 500 B a particle more device memory in 3D); results agree to "
-                              "round-off; past about 1.6e7 particles in 3D the run takes the grid by itself"),
+                              "round-off; where the list would not fit the device's free memory the run takes the "
+                              "grid by itself"),
                        "list"),
         "neighbour_skin": (Num("skin of the Verlet list as a fraction of the support radius 2h (neighbours = "
                                "\"list\"): a larger skin rebuilds less often and stores more pairs", ge=0.0, le=1.0),

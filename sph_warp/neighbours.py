@@ -111,10 +111,16 @@ def interpolate(x, vol, f, y, h, kind="cubic_spline", dim=3, shepard=True, devic
     return out.numpy(), wsum.numpy()
 
 
+def device_free_bytes(device):
+    """Free memory of a CUDA device [B], or None on the CPU (the host's memory is not checked)."""
+    d = wp.get_device(device)
+    return int(d.free_memory) if d.is_cuda else None
+
+
 class VerletList:
     """The solver's Verlet list (kernels/neighbours.py `make_verlet_kernels`): the pairs of the updated-Lagrangian
     sums within R_list = (1 + skin) 2h [m], in rows of `width` pairs a particle stored by column (`counts` [n],
-    `nbr` [width n]), rebuilt on the device from the solver's hash grid in a step where some particle has moved
+    `nbr` [width, n]), rebuilt on the device from the solver's hash grid in a step where some particle has moved
     more than skin x 2h / 2 since the last build; the force passes keep the pairs within 2h. Its width starts at
     1.25 x the widest row of the first count plus 8; a step that finds a row full lists the pairs within 2h alone
     (exact for that step) and asks the host (REQUEST.NEIGHBOUR_LIST), which widens it before the next (`grow`);
@@ -124,7 +130,11 @@ class VerletList:
     HEADROOM = 1.25
     SLACK = 8  # pairs a particle of room beyond the headroom (a small body compresses as a whole)
     FULL = 0.85
-    MAX_ENTRIES = 2**31 - 1  # rows x particles: what the passes' int32 index k n + i reaches
+    # the rows are an int32 array of shape (width, n): Warp keeps a 2D array's strides in int32 bytes (so n <= 2^29
+    # particles, the column stride 4 n) and computes the offset of nbr[k, i] in 64 bits, so the entries in all
+    # may pass 2^31; what bounds them is the device's memory
+    MAX_PARTICLES = (2**31 - 1) // 4
+    MEMORY_SHARE = 0.9  # of the device's free memory [-] the rows may take when they are (re)allocated
 
     def __init__(self, solver, skin):
         self.solver = solver
@@ -140,7 +150,7 @@ class VerletList:
             self.counts = wp.zeros(n, dtype=wp.int32)
             self.x_b = wp.zeros(n, dtype=solver.k.vec3)
             self.flag = wp.array([1, 0, 0], dtype=wp.int32)  # [build in this step, builds so far, list full]
-            self.nbr = wp.zeros(1, dtype=wp.int32)
+            self.nbr = wp.zeros((1, 1), dtype=wp.int32)
         self.width = 0
         self.grown = 0  # times the host widened the list after a step found it full
         self.force_every = 0  # > 0: also a build every that many steps (the bench's rebuild rate)
@@ -175,7 +185,12 @@ class VerletList:
         return int(math.ceil(self.HEADROOM * widest)) + self.SLACK
 
     def _fits(self, width):
-        return width * self.n <= self.MAX_ENTRIES
+        """Whether rows of `width` pairs reach every particle (MAX_PARTICLES) and, on a GPU, fit the free memory
+        with the present rows released."""
+        if self.n > self.MAX_PARTICLES:
+            return False
+        free = device_free_bytes(self.solver.device)
+        return free is None or 4 * width * self.n <= self.MEMORY_SHARE * (free + 4 * self.nbr.size)
 
     def _allocate(self, widest, width=None):
         width = self._width(widest) if width is None else int(width)
@@ -184,11 +199,12 @@ class VerletList:
 
             raise InputError(self.solver.settings.case_path,
                              f"the neighbour list would need rows of {width} pairs for {self.n} particles "
-                             f"({4 * width * self.n / 1e9:.1f} GB), past the 2^31 entries its int32 indices reach: "
+                             f"({4 * width * self.n / 1e9:.1f} GB), more than the device's free memory holds: "
                              f"set simulation.neighbours = \"grid\" for a model this large",
                              key="simulation.neighbours")
         self.width = width
-        self.nbr = wp.zeros(max(width * self.n, 1), dtype=wp.int32, device=self.solver.device)
+        self.nbr = wp.empty((1, 1), dtype=wp.int32, device=self.solver.device)  # the old rows released first
+        self.nbr = wp.zeros((max(width, 1), max(self.n, 1)), dtype=wp.int32, device=self.solver.device)
         self.solver.graph = None  # the graph holds the old array
         self.invalidate()
 
@@ -235,7 +251,7 @@ class VerletList:
     def grow(self):
         """After REQUEST.NEIGHBOUR_LIST: rows wide enough for the pairs within R_list at the current positions,
         with headroom (counted here: the last fill was the one at 2h). False, with the width left as it is, where
-        such rows would pass MAX_ENTRIES: the solver then stops the run (TRIP.NEIGHBOUR_LIST) after the step that
+        such rows would not fit (`_fits`): the solver then stops the run (TRIP.NEIGHBOUR_LIST) after the step that
         listed the pairs within 2h alone, whose state is exact."""
         self._count()
         widest = self.widest
@@ -246,12 +262,12 @@ class VerletList:
         return True
 
     def maintain(self):
-        """Widen ahead of a full row (between advances), where the wider rows fit MAX_ENTRIES."""
+        """Widen ahead of a full row (between advances), where the wider rows fit (`_fits`)."""
         widest = self.widest
         if widest > self.FULL * self.width and self._fits(self._width(widest)):
             self._allocate(widest)
 
-    # the arrays of a checkpoint; "nbr" has the run's width, so its length is not checked against this run's
+    # the arrays of a checkpoint; "nbr" has the run's width, so its shape is not checked against this run's
     CHECKPOINT = ("x_b", "flag", "counts", "nbr")
 
     def checkpoint_arrays(self):
@@ -267,7 +283,9 @@ class VerletList:
             self.allocate()
             return
         nbr = arrays["nbr"]
-        self._allocate(0, width=int(nbr.shape[0]) // max(self.n, 1))
+        if nbr.ndim == 1:  # written before the rows were a 2D array: the same entries, k n + i
+            nbr = nbr.reshape(-1, max(self.n, 1))
+        self._allocate(0, width=int(nbr.shape[0]))
         self.nbr.assign(nbr)
         self.counts.assign(arrays["counts"])
         self.x_b.assign(arrays["x_b"])

@@ -31,11 +31,18 @@ def _lattice_pairs(case, reach):
     return 4.0 / 3.0 * math.pi * reach**3 if case.dim == 3 else math.pi * reach**2
 
 
-def _list_fits(case):
-    """Whether the Verlet list of the case fits its int32 indices (at most VerletList.MAX_ENTRIES entries: a row
-    for every particle of the scene, as wide as sph_warp.neighbours.VerletList makes it); if not, the case runs
-    with the grid and says so. The widest row: the pairs of a lattice within (1 + neighbour_skin) 2h, with 10 % to
-    spare (a lattice point's count exceeds the sphere's volume by up to 4 % at h / dx 1.2-2)."""
+# device memory a particle takes besides the Verlet list's rows [B] (the bench's count with the grid: 204 in f32,
+# 232 at the 5e7-particle head model's peak), doubled in f64, for the choice of the list below
+REST_BYTES = 250
+
+
+def _list_fits(case, free_bytes=None, precision=None):
+    """Whether the Verlet list of the case can be held: its rows (a row for every particle of the scene, as wide as
+    sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle (VerletList.MAX_PARTICLES) and,
+    where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the model (REST_BYTES a
+    particle); if not, the case runs with the grid and says so. The widest row: the pairs of a lattice within
+    (1 + neighbour_skin) 2h, with 10 % to spare (a lattice point's count exceeds the sphere's volume by up to 4 %
+    at h / dx 1.2-2)."""
     import math
     import warnings
 
@@ -44,11 +51,16 @@ def _list_fits(case):
     sim = case.simulation
     n = sum(len(b["points"]) for b in case.bodies)
     per = _lattice_pairs(case, 2.0 * sim["smoothing_ratio"] * (1.0 + sim["neighbour_skin"]))
-    room = n * (math.ceil(VerletList.HEADROOM * 1.1 * per) + VerletList.SLACK)
-    if room <= VerletList.MAX_ENTRIES:
+    rows = 4 * n * (math.ceil(VerletList.HEADROOM * 1.1 * per) + VerletList.SLACK)
+    rest = REST_BYTES * n * (2 if (precision or sim.get("precision")) == "f64" else 1)
+    if n <= VerletList.MAX_PARTICLES and (free_bytes is None
+                                          or rows + rest <= VerletList.MEMORY_SHARE * free_bytes):
         return True
+    why = (f"past the {VerletList.MAX_PARTICLES:.3g} particles its rows reach" if n > VerletList.MAX_PARTICLES else
+           f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's "
+           f"{free_bytes / 1e9:.1f} GB free")
     warnings.warn(f"{case.path}: simulation.neighbours = \"list\" would store about {n * per:.3g} pairs for "
-                  f"{n} particles, past the 2^31 entries its indices reach: this case runs with the grid instead")
+                  f"{n} particles ({rows / 1e9:.1f} GB), {why}: this case runs with the grid instead")
     return False
 
 
@@ -170,7 +182,10 @@ class Pipeline:
         return "sph_warp_solid_" + hashlib.sha1(key).hexdigest()[:12]
 
     @classmethod
-    def from_case(cls, case, precision=None):
+    def from_case(cls, case, precision=None, free_bytes=None):
+        """The pipeline of a validated case (precision: 'f32' | 'f64' to override the case's). free_bytes: the
+        device's free memory [B], which the Verlet list must fit with the rest of the model (`_list_fits`); None
+        (the CPU, or a description without a device) checks only the particles its rows reach."""
         names = list(case.materials)
         used = {names[k] for b in case.bodies for k in np.unique(b["material_ids"])}
         mats = [case.materials[n] for n in used]
@@ -211,7 +226,7 @@ class Pipeline:
             johnson_cook=any(m.get("johnson_cook") is not None for m in mats),
             failure=any(material_fails(m) for m in mats),
             av_switch=(av["alpha"] > 0.0 or av["beta"] > 0.0) and av.get("switch", "none") == "balsara",
-            neighbour_list=UPDATED in forms and sim["neighbours"] == "list" and _list_fits(case),
+            neighbour_list=UPDATED in forms and sim["neighbours"] == "list" and _list_fits(case, free_bytes, precision),
         )
 
     def _eos(self):

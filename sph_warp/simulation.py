@@ -23,6 +23,7 @@ import warp as wp
 from .checkpoint import read_checkpoint, write_checkpoint
 from .errors import InputError, UnstableError
 from .model import build_model
+from .neighbours import device_free_bytes
 from .output import ResultWriter
 from .pipeline import Pipeline
 from .kernels import materials as KM
@@ -135,7 +136,7 @@ class Simulation:
     def __init__(self, case, device=None, precision=None, end_time=None, use_graph=None, keep_last_good=True):
         self.case = case.override(end_time=end_time, precision=precision)
         self.device = device or default_device()
-        self.pipeline = Pipeline.from_case(self.case)
+        self.pipeline = Pipeline.from_case(self.case, free_bytes=device_free_bytes(self.device))
         self.model, self.state = build_model(self.case, self.device, self.pipeline.precision)
         self.solver = Solver(self.model, self.state, self.pipeline, SolverSettings(self.case), use_graph=use_graph)
         self.keep_last_good = keep_last_good

@@ -323,7 +323,7 @@ class Solver:
                 if self.verlet.grow():
                     warnings.warn(f"sph_warp: step {int(ist[ISTATE.STEP])}: the neighbour list was full (that step "
                                   f"listed the pairs within 2h alone); its rows now hold {self.verlet.width} pairs")
-                else:  # rows that wide would not fit the list's int32 indices: stop, with the diagnosis
+                else:  # rows that wide would not fit the device's memory: stop, with the diagnosis
                     ist[ISTATE.TRIP] = TRIP.NEIGHBOUR_LIST
                     ist[ISTATE.TRIP_STEP] = ist[ISTATE.STEP]
                     ist[ISTATE.TRIP_ID] = -1

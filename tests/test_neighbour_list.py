@@ -90,7 +90,8 @@ def test_list_with_a_skin_is_the_grid_run_to_round_off(skin, device):
 def _assert_complete(vl, device):
     """The list holds, for each particle, exactly the others within R_list of its positions at the last build."""
     x_b = vl.x_b.numpy()
-    counts, nbr = vl.counts.numpy(), vl.nbr.numpy().reshape(vl.width, -1)  # the k-th pair of i at nbr[k n + i]
+    counts, nbr = vl.counts.numpy(), vl.nbr.numpy()  # the k-th pair of i at nbr[k, i]
+    assert nbr.shape == (vl.width, vl.n)
     d2 = ((x_b[:, None, :] - x_b[None, :, :]) ** 2).sum(-1)
     within = d2 < vl.radius**2
     np.fill_diagonal(within, False)
@@ -126,8 +127,8 @@ def test_a_full_list_grows_and_the_run_stays_exact(device):
 
 
 def test_a_list_that_cannot_widen_stops_the_run_with_a_diagnosis(device, monkeypatch):
-    """Where rows wide enough for the compressing disc would pass the entries the list's int32 indices reach (here:
-    the limit set to the list's first size), the step that found the list full still runs exactly (its pairs within
+    """Where rows wide enough for the compressing disc would not fit the device's memory (here: no rows wider than
+    the list's first size fit), the step that found the list full still runs exactly (its pairs within
     2h alone), and the run then stops with the watchdog's TRIP.NEIGHBOUR_LIST and its advice, not an exception."""
     from sph_warp.neighbours import VerletList
     from sph_warp.simulation import advice_for
@@ -138,7 +139,8 @@ def test_a_list_that_cannot_widen_stops_the_run_with_a_diagnosis(device, monkeyp
     sv.initialize()
     vl = sv.verlet
     vl.width = vl.widest  # no room beyond the first count
-    monkeypatch.setattr(VerletList, "MAX_ENTRIES", vl.width * vl.n)  # and none to widen into
+    first = vl.width
+    monkeypatch.setattr(VerletList, "_fits", lambda self, width: width <= first)  # and none to widen into
     sv.advance(1.2e-5)
     trip = sv.trip()
     assert trip is not None and trip["code"] == TRIP.NEIGHBOUR_LIST and vl.grown == 0
@@ -172,20 +174,32 @@ def test_a_checkpoint_without_a_list_continues_with_one(tmp_path, device):
             np.testing.assert_allclose(b, a, rtol=0.0, atol=1e-10 * np.abs(a).max(), err_msg=name)
 
 
-def test_a_model_past_the_lists_int32_offsets_runs_with_the_grid():
-    """The list's offsets are int32: a 3D updated-Lagrangian model of 2.5e7 particles (about 100 pairs each at
-    h = 1.3 dx and skin 0.1) would overflow them, so its pipeline takes the grid and says so; 1e6 keeps the list."""
+def test_a_model_whose_list_would_not_fit_runs_with_the_grid():
+    """The list's rows take 4 B a pair (about 570 B a particle in 3D at h = 1.3 dx and skin 0.1, 143 pairs of room
+    each) besides the rest of the model (REST_BYTES): a 5e7-particle model keeps the list on a card with 80 GB
+    free, as it does where no free memory is given (the CPU), and takes the grid, saying so, on one with 16 GB free;
+    past the 2^29 particles whose column stride Warp's int32 strides reach it takes the grid anywhere."""
     from types import SimpleNamespace
 
+    from sph_warp.neighbours import VerletList
     from sph_warp.pipeline import _list_fits
 
-    def case(n):
-        return SimpleNamespace(path="big.toml", dim=3, simulation={"smoothing_ratio": 1.3, "neighbour_skin": 0.1},
+    def case(n, precision="f32"):
+        return SimpleNamespace(path="big.toml", dim=3, simulation={"smoothing_ratio": 1.3, "neighbour_skin": 0.1,
+                                                                   "precision": precision},
                                bodies=[{"points": range(n), "formulation": "updated_lagrangian"}])
 
     assert _list_fits(case(1_000_000))
-    with pytest.warns(UserWarning, match="runs with the grid instead"):
-        assert not _list_fits(case(25_000_000))
+    assert _list_fits(case(50_000_000))
+    assert _list_fits(case(50_000_000), free_bytes=80e9)
+    with pytest.warns(UserWarning, match="more than the device's 16.0 GB free: this case runs with the grid"):
+        assert not _list_fits(case(50_000_000), free_bytes=16e9)
+    # 5e7 particles: 28.6 GB of rows; with the rest 41.1 GB in f32 and 53.6 GB in f64
+    with pytest.warns(UserWarning, match="53.6 GB with the rest of the model"):
+        assert not _list_fits(case(50_000_000, "f64"), free_bytes=50e9)
+    assert _list_fits(case(50_000_000), free_bytes=50e9)
+    with pytest.warns(UserWarning, match="particles its rows reach"):
+        assert not _list_fits(case(VerletList.MAX_PARTICLES + 1))
 
 
 @pytest.mark.parametrize("scene,t_end,switch,packed", [(disc, 1.2e-5, False, 1), (disc, 1.2e-5, False, 2),

@@ -107,7 +107,9 @@ def test_restart_reproduces_uninterrupted_run(tmp_path, device):
 
 def test_restart_resumes_a_result_of_an_older_version(tmp_path):
     """A result whose /energy lacks a column of this version (damping_work, added on 2026-12-22) resumes: the rows
-    are taken by column name and the missing column reads zero, so the resumed energy equals an uninterrupted run's."""
+    are taken by column name and the missing column reads zero, so the resumed energy equals an uninterrupted run's.
+    Its checkpoint's neighbour list is in the 1D layout of before 2026-12-24 (pair k of particle i at k n + i), which
+    the restart reads as the same rows: the final frame is the uninterrupted run's, bit for bit."""
     full = Simulation(impact(8.0e-6), device="cpu").run(str(tmp_path / "full"), quiet=True)
     half = Simulation(impact(4.0e-6), device="cpu").run(str(tmp_path / "split"), quiet=True,
                                                         checkpoint_every=2.0e-6)
@@ -118,9 +120,16 @@ def test_restart_resumes_a_result_of_an_older_version(tmp_path):
         del f["energy"]
         e = f.create_dataset("energy", data=old, maxshape=(None, old.shape[1]))
         e.attrs["columns"] = cols[:k] + cols[k + 1:]
+    with h5py.File(half.checkpoint, "a") as f:
+        rows = f["verlet/nbr"][()]
+        assert rows.ndim == 2 and rows.shape[1] == f["state/x"].shape[0]  # (width, n)
+        del f["verlet/nbr"]
+        f.create_dataset("verlet/nbr", data=rows.reshape(-1))
     resumed = Simulation(impact(8.0e-6), device="cpu").run(str(tmp_path / "split"), quiet=True,
                                                           restart=half.checkpoint)
     np.testing.assert_array_equal(final_frame(full.path)[2], final_frame(resumed.path)[2])
+    for k in ("x", "v", "pressure"):
+        np.testing.assert_array_equal(final_frame(full.path)[0][k], final_frame(resumed.path)[0][k], err_msg=k)
     with h5py.File(resumed.path) as f:  # a unit for every column (the impact is 2D: J/m)
         units = dict(zip(f["energy"].attrs["columns"], f["energy"].attrs["units"]))
         assert len(units) == len(f["energy"].attrs["units"])

@@ -22,6 +22,10 @@
 #                                    with a checkpoint in /tmp/penchain and the next continues from it; the depth so far
 #                                    is printed each time (tools/pen_chain.py)
 #   bash tools/lease_c.sh pen025     the 3D gelatine shot at 0.25 mm to 400 us (5.6e6 particles), the 5 % question
+#   bash tools/lease_c.sh ul         the updated-Lagrangian bench at 1e6 and 8e6, no build and a build every 5 steps
+#   bash tools/lease_c.sh big        the same at 368^3 = 5.0e7 with the list (rows past 2^31 entries, since 2026-12-24)
+#   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
+#   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's)
 set -u
 out=${OUT:-/tmp/out}; B=/opt/devwarp/bench/naive_solid_sph.py
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
@@ -33,9 +37,10 @@ for part in "$@"; do
     list) bb list ${T_LIST:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 --block-dim 0,128 ;;
     head_ul|head_tl)
       f=updated_lagrangian; [ $part = head_tl ] && f=total_lagrangian
+      nb=(); [ -n "${HEAD_NB:-}" ] && nb=(--neighbours $HEAD_NB)
       T ${T_SCALE:-280} python3 -m sph_warp.studies.head --out /tmp/head_scale --scale ${HEAD_DX:-0.35e-3} --steps ${HEAD_STEPS:-20} \
-        --device cuda:0 --formulation $f > $out/c_$part.txt 2>&1
-      grep -h "^scale" $out/c_$part.txt; tail -3 $out/c_$part.txt ;;
+        --device cuda:0 --formulation $f "${nb[@]}" > $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt 2>&1
+      grep -h "^scale" $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt; tail -3 $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt ;;
     tests)
       SPH_WARP_TEST_DEVICES=cuda:0 T ${T_TESTS:-120} python3 -m pytest -q -p no:cacheprovider tests/test_neighbour_list.py \
         -k "not frame_that_cannot and not older_version and not sig and not another_particle_order and not int32" > $out/c_pytest.txt 2>&1
@@ -77,6 +82,9 @@ for part in "$@"; do
       # pipeline.prefetch_pairs 0, 1 (the next index), 2 (and its position), 1e6, both formulations
       bb pf_ul ${T_PF:-150} --baseline $B --sizes 100 --formulation updated_lagrangian --prefetch 0,1,2
       bb pf_tl ${T_PF:-150} --baseline $B --sizes 100 --formulation total_lagrangian --prefetch 0,1,2 ;;
+    ul) bb ul ${T_UL:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 ;;
+    big) bb big ${T_BIG:-300} --baseline $B --sizes ${BIG_N:-368} --steps 10 --formulation updated_lagrangian --rebuild-every 0,5 ;;
+    tlbytes) OUT=$out/ncu_tl NCU_FORMS=total_lagrangian NCU_KERNELS='.' NCU_SKIP=20 NCU_COUNT=12 TAIL=60 bash tools/device_session.sh ncu ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
   esac
   echo "[$part: $(( $(date +%s) - s0 )) s]"

@@ -34,7 +34,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     density_diffusion (bools), sph_form ('mass' | 'volume'), gradient_correction ('none' | 'shepard' |
     'kernel_gradient' | 'mls'), split_stress, mixed (particles of other kinds present: skip them), contact (skip
     pairs of different bond groups), av_switch (the Balsara factor on the artificial viscosity), neighbour_list
-    (the pair loops read the rows of a Verlet list, nbr_cnt pairs of particle i at nbr[k n + i], instead of
+    (the pair loops read the rows of a Verlet list, nbr_cnt[i] pairs of particle i at nbr[k, i], instead of
     querying the grid).
     """
     module = core.module
@@ -96,32 +96,32 @@ def make_updated_lagrangian_kernels(cfg, core):
         return x[j]
 
     @wp.func(module=module)
-    def next_pair(nbr: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
-                  k: int, cnt: int, nl: int, j_in: int, xj_in: vec3):
+    def next_pair(nbr: wp.array2d(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
+                  k: int, cnt: int, j_in: int, xj_in: vec3):
         """The index and (prefetch 2) position [m] of pair k of particle i's row, where k < cnt; else j_in,
         xj_in."""
         j = j_in
         xj = xj_in
         if k < cnt:
-            j = nbr[k * nl + i]
+            j = nbr[k, i]
             if wp.static(prefetch == 2):
                 xj = position(x, cols, j)
         return j, xj
 
     @wp.func(module=module)
-    def row_start(nbr: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
-                  cnt: int, nl: int):
+    def row_start(nbr: wp.array2d(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
+                  cnt: int):
         """Before particle i's row of cnt pairs: the first pair's index and position [m] where they are
         prefetched."""
         jn = int(0)
         xn = vec3()
         if wp.static(prefetch != 0):
-            jn, xn = next_pair(nbr, x, cols, i, 0, cnt, nl, jn, xn)
+            jn, xn = next_pair(nbr, x, cols, i, 0, cnt, jn, xn)
         return jn, xn
 
     @wp.func(module=module)
-    def row_step(nbr: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
-                 k: int, cnt: int, nl: int, jn: int, xn: vec3):
+    def row_step(nbr: wp.array2d(dtype=wp.int32), x: wp.array(dtype=vec3), cols: wp.array2d(dtype=real), i: int,
+                 k: int, cnt: int, jn: int, xn: vec3):
         """Pair k of particle i's row: its index, its position [m] where prefetched (2), and the next pair's (jn,
         xn carried from the step before)."""
         j = jn
@@ -129,9 +129,9 @@ def make_updated_lagrangian_kernels(cfg, core):
         jn_next = jn
         xn_next = xn
         if wp.static(prefetch != 0):
-            jn_next, xn_next = next_pair(nbr, x, cols, i, k + 1, cnt, nl, jn, xn)
+            jn_next, xn_next = next_pair(nbr, x, cols, i, k + 1, cnt, jn, xn)
         else:
-            j = nbr[k * nl + i]
+            j = nbr[k, i]
         return j, xj, jn_next, xn_next
     support = SUPPORT_FACTOR
 
@@ -436,7 +436,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     def strain_rate(
         grid: wp.uint64,
         nbr_cnt: wp.array(dtype=wp.int32),
-        nbr: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
         v: wp.array(dtype=vec3),
         m: wp.array(dtype=real),
@@ -504,11 +504,10 @@ def make_updated_lagrangian_kernels(cfg, core):
         if wp.static(corrected):
             shep = m[i] / rpi * W(real(0.0), h)  # Shepard sum, self included
         if wp.static(use_list):
-            nl = nbr_cnt.shape[0]
             cnt = nbr_cnt[i]
-            jn, xn = row_start(nbr, x, cols, i, cnt, nl)
+            jn, xn = row_start(nbr, x, cols, i, cnt)
             for kk in range(cnt):
-                j, xj, jn, xn = row_step(nbr, x, cols, i, kk, cnt, nl, jn, xn)
+                j, xj, jn, xn = row_step(nbr, x, cols, i, kk, cnt, jn, xn)
                 G, N, shep, rsum, diff = strain_pair(i, j, xj, gi, xi, vi, rpi, mat_i, rho0_self, h, R2, x, v, m,
                                                      rho_prev, mat_id, mat, is_total, group, gvec, cols, G, N, shep,
                                                      rsum, diff)
@@ -782,7 +781,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     def momentum(
         grid: wp.uint64,
         nbr_cnt: wp.array(dtype=wp.int32),
-        nbr: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
         v: wp.array(dtype=vec3),
         m: wp.array(dtype=real),
@@ -848,11 +847,10 @@ def make_updated_lagrangian_kernels(cfg, core):
         if wp.static(av_switch):
             fi = f_av[i]
         if wp.static(use_list):
-            nl = nbr_cnt.shape[0]
             cnt = nbr_cnt[i]
-            jn, xn = row_start(nbr, x, cols, i, cnt, nl)
+            jn, xn = row_start(nbr, x, cols, i, cnt)
             for kk in range(cnt):
-                j, xj, jn, xn = row_step(nbr, x, cols, i, kk, cnt, nl, jn, xn)
+                j, xj, jn, xn = row_step(nbr, x, cols, i, kk, cnt, jn, xn)
                 acc, heat, work, mu_max = momentum_pair(i, j, xj, gi, xi, vi, ri, ci, Si, Ri, inv_wdp, Ci, si_inv, fi,
                                                         h, R2, alpha, beta, eps, as_n, x, v, m, rho, s, p, c, R_as,
                                                         corr_m, corr_s, v_pred, is_total, group, f_av, rec, cols, acc,

@@ -35,7 +35,8 @@ class UpdatedLagrangian:
             self.L_out = wp.zeros(n if p.split_stress else 1, dtype=mat33)
             self.rho_old_out = wp.zeros(n if p.split_stress else 1, dtype=real)
             self.f_av = wp.zeros(n if p.av_switch else 1, dtype=real)  # Balsara factor [-], set each step
-            self._no_list = wp.zeros(1, dtype=wp.int32)
+            self._no_counts = wp.zeros(1, dtype=wp.int32)
+            self._no_rows = wp.zeros((1, 1), dtype=wp.int32)
             # the momentum pass's neighbour records (pipeline.packed_gather), 16 values a particle: in records (1)
             # or in columns (2)
             self.rec = wp.zeros(n if p.packed_gather == 1 else 1, dtype=self.k.rec16)
@@ -48,7 +49,7 @@ class UpdatedLagrangian:
         """The Verlet list's rows (pairs a particle, neighbours by column) when the scene keeps one, else
         placeholders."""
         vl = self.solver.verlet
-        return (vl.counts, vl.nbr) if vl is not None else (self._no_list, self._no_list)
+        return (vl.counts, vl.nbr) if vl is not None else (self._no_counts, self._no_rows)
 
     def forces(self):
         """The strain-rate (and stress) pass, then the momentum pass, at the current positions."""

@@ -193,9 +193,10 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
     return s
 
 
-def scale_run(out_dir, device, spacing, steps, quiet, formulation=None):
-    """The simple model from a phantom of `spacing` [m] voxels (its bodies in `formulation`, default the case's):
-    N, steps/s, particle-steps/s, device memory [B]."""
+def scale_run(out_dir, device, spacing, steps, quiet, formulation=None, neighbours=None):
+    """The simple model from a phantom of `spacing` [m] voxels (its bodies in `formulation`, default the case's;
+    the updated-Lagrangian pairs from `neighbours`, "grid" | "list", default the case's): N, steps/s,
+    particle-steps/s, device memory [B]."""
     import warp as wp
 
     from ..case import parse_case
@@ -207,6 +208,8 @@ def scale_run(out_dir, device, spacing, steps, quiet, formulation=None):
     if not os.path.isdir(folder):
         write_slice_stack(make_head_phantom(shape=tuple(n), spacing=spacing, noise=3.0), folder)
     path, text = case_text("simple", levels=0, phantom=folder, formulation=formulation)
+    if neighbours is not None:
+        text = text.replace("[simulation]\n", f'[simulation]\nneighbours = "{neighbours}"\n', 1)
     t0 = time.perf_counter()
     case = parse_case(text, path)
     t_load = time.perf_counter() - t0
@@ -291,6 +294,9 @@ def main(argv=None):
     p.add_argument("--scale", type=float, default=None, metavar="DX",
                    help="only the scale run: simple model from a phantom of DX [m] voxels")
     p.add_argument("--steps", type=int, default=200, help="steps of the scale run")
+    p.add_argument("--neighbours", default=None, choices=("grid", "list"),
+                   help="the scale run's updated-Lagrangian pairs (default: the case's list, or the grid where the "
+                        "list would not fit the device's memory)")
     p.add_argument("--append", default=None, metavar="TOML",
                    help='text added to every case, e.g. "[density_diffusion]\\ndelta = 0.1" (a literal \\n breaks lines)')
     p.add_argument("--label", default=None,
@@ -305,7 +311,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     if a.scale:
-        r = scale_run(a.out, a.device, a.scale, a.steps, a.quiet, a.formulation)
+        r = scale_run(a.out, a.device, a.scale, a.steps, a.quiet, a.formulation, a.neighbours)
         mem = f"{r['memory_bytes'] / 2**30:.2f} GiB" if r["memory_bytes"] else "n/a"
         print(f"scale: {r['particles']} particles at {r['spacing'] * 1e3:.3g} mm on {r['device']}: {r['steps']} steps, "
               f"{r['steps_per_s']:.2f} steps/s, {r['particle_steps_per_s']:.3e} particle-steps/s, peak device memory "
