@@ -314,7 +314,11 @@ def _table(rows, frame_every=100):
 
 def main(args):
     rows = []
-    variants = [(False, 1.0)]
+    variants = [(False, float(c)) for c in str(getattr(args, "grid_cell", "1")).split(",")]
+    if any(not 0.0 < c <= 2.0 for _, c in variants):
+        from .errors import InputError
+
+        raise InputError("--grid-cell", f"{[c for _, c in variants]!r}: a cell is more than 0 and at most 2 support radii")
     if args.variants:
         variants = [(False, 1.0), (True, 1.0), (False, 0.5), (True, 0.5)]
     forms = ["updated_lagrangian", "total_lagrangian"] if args.formulation == "both" else args.formulation.split(",")
@@ -376,7 +380,8 @@ def main(args):
                 tl_variants = [(False, 1.0, 2), (False, 1.0, 1)] if args.variants and src == "grid" else [(False, 1.0, 2)]
                 for split, cell, sweep in ([v + (2,) for v in variants] if form == "updated_lagrangian" else tl_variants):
                     # the row that is profiled and whose neighbours are counted
-                    first = (split, cell, sweep) == (False, 1.0, 2) and (cap, pk, bd, pf) == knobs[0]
+                    first = (split, sweep) == (False, 2) and cell == (variants[0][1] if form == "updated_lagrangian"
+                                                                      else 1.0) and (cap, pk, bd, pf) == knobs[0]
                     with_base = first and n1 not in naive and form != "fluid"
                     r = bench_solid(n1, device=args.device, steps=args.steps, precision=args.precision,
                                     kernel=args.kernel, split_stress=split, grid_cell=cell, count_neighbours=first,
@@ -387,7 +392,7 @@ def main(args):
                                     rebuild_every=every, packed=pk, block_dim=bd, prefetch=pf)
                     if "naive_ms_per_step" in r:
                         naive[n1] = r["naive_ms_per_step"]
-                    elif n1 in naive and not split and cell == 1.0 and form != "fluid":  # this process's naive run
+                    elif n1 in naive and not split and form != "fluid":  # this process's naive run
                         r["naive_ms_per_step"] = naive[n1]
                         r["ratio_to_naive"] = naive[n1] / r["ms_per_step"]
                     r["commit"] = _commit()

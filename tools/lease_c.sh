@@ -22,7 +22,8 @@
 #                                    with a checkpoint in /tmp/penchain and the next continues from it; the depth so far
 #                                    is printed each time (tools/pen_chain.py)
 #   bash tools/lease_c.sh pen025     the 3D gelatine shot at 0.25 mm to 400 us (5.6e6 particles), the 5 % question
-#   bash tools/lease_c.sh ul         the updated-Lagrangian bench at 1e6 and 8e6, no build and a build every 5 steps
+#   bash tools/lease_c.sh ul         the updated-Lagrangian bench at 1e6 and 8e6, no build and a build every 5 steps,
+#                                    the hash-grid cell (which serves the builds) at 2h and h
 #   bash tools/lease_c.sh big        the same at 368^3 = 5.0e7 with the list (rows past 2^31 entries, since 2026-12-24)
 #   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
 #   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's)
@@ -82,7 +83,7 @@ for part in "$@"; do
       # pipeline.prefetch_pairs 0, 1 (the next index), 2 (and its position), 1e6, both formulations
       bb pf_ul ${T_PF:-150} --baseline $B --sizes 100 --formulation updated_lagrangian --prefetch 0,1,2
       bb pf_tl ${T_PF:-150} --baseline $B --sizes 100 --formulation total_lagrangian --prefetch 0,1,2 ;;
-    ul) bb ul ${T_UL:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 ;;
+    ul) bb ul ${T_UL:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 --grid-cell 1,0.5 ;;
     big) bb big ${T_BIG:-300} --baseline $B --sizes ${BIG_N:-368} --steps 10 --formulation updated_lagrangian --rebuild-every 0,5 ;;
     tlbytes) OUT=$out/ncu_tl NCU_FORMS=total_lagrangian NCU_KERNELS='.' NCU_SKIP=20 NCU_COUNT=12 TAIL=60 bash tools/device_session.sh ncu ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
