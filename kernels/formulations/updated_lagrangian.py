@@ -432,6 +432,23 @@ def make_updated_lagrangian_kernels(cfg, core):
                         diff += real(-2.0) * dr * r2 * dw_r / (r2 + real(0.01) * h * h) * mj / rpj
         return G, N, shep, rsum, diff
 
+    @wp.func(module=module)
+    def pack_stress(i: int, rho: wp.array(dtype=real), s: wp.array(dtype=vec6), p: wp.array(dtype=real),
+                    c: wp.array(dtype=real), f_av: wp.array(dtype=real), cols: wp.array2d(dtype=real)):
+        """Columns 6-11 and 13-15 of particle i (packed_gather = 2): sigma / rho^2 (symmetric, [m^5/(kg s^2)]),
+        rho [kg/m^3], c [m/s] and the Balsara factor, from the state's arrays, which the momentum pass reads of its
+        neighbours."""
+        ri = rho[i]
+        S = t.mat_to_sym((t.sym_to_mat(s[i]) - wp.identity(3, dtype=real) * p[i]) / (ri * ri))
+        fa = real(0.0)
+        if wp.static(av_switch):
+            fa = f_av[i]
+        for k in range(6):
+            cols[6 + k, i] = S[k]
+        cols[13, i] = ri
+        cols[14, i] = c[i]
+        cols[15, i] = fa
+
     @wp.kernel(module=module, cuda_max_registers=max_registers)
     def strain_rate(
         grid: wp.uint64,
@@ -553,6 +570,10 @@ def make_updated_lagrangian_kernels(cfg, core):
         else:
             finish_particle(i, L, dt, rho_old, rho_new, drho_new, mat_id, mat, rho_min_ratio, rho_max_ratio, as_eps,
                             rho, drho, s, p, e, eps_p, w_p, damage, c, R_as, h, f_av, istate, trip_ids)
+            if wp.static(packed == 2):
+                # the momentum pass's columns of particle i, written by the thread that has just updated its
+                # stress (no pass of their own); this pass reads only columns 0-5 and 12 of its neighbours
+                pack_stress(i, rho, s, p, c, f_av, cols)
 
     @wp.kernel(module=module)
     def stress_update(
@@ -753,25 +774,23 @@ def make_updated_lagrangian_kernels(cfg, core):
         rec: wp.array(dtype=rec16),
         cols: wp.array2d(dtype=real),
     ):
-        """What the momentum pass reads of a neighbour, in one record: x [m], v [m/s], sigma / rho^2 (symmetric,
-        [m^5/(kg s^2)]), m [kg], rho [kg/m^3], c [m/s], the Balsara factor; with the arithmetic of the unpacked
-        pass, so that the two give the same bits."""
+        """What the momentum pass reads of a neighbour, in one record (packed_gather = 1): x [m], v [m/s],
+        sigma / rho^2 (symmetric, [m^5/(kg s^2)]), m [kg], rho [kg/m^3], c [m/s], the Balsara factor; with the
+        arithmetic of the unpacked pass, so that the two give the same bits. In columns (2) the strain-rate pass
+        writes the stress columns itself (`pack_stress`); this pass writes them only after a constitutive update of
+        its own (split_stress)."""
         if cond[0] == 0:
             return
         i = wp.tid()
-        ri = rho[i]
-        S = t.mat_to_sym((t.sym_to_mat(s[i]) - wp.identity(3, dtype=real) * p[i]) / (ri * ri))
-        fa = real(0.0)
-        if wp.static(av_switch):
-            fa = f_av[i]
         if wp.static(packed == 2):
             # x, v and m are in their columns already (pack_kinematics)
-            for k in range(6):
-                cols[6 + k, i] = S[k]
-            cols[13, i] = ri
-            cols[14, i] = c[i]
-            cols[15, i] = fa
+            pack_stress(i, rho, s, p, c, f_av, cols)
         else:
+            ri = rho[i]
+            S = t.mat_to_sym((t.sym_to_mat(s[i]) - wp.identity(3, dtype=real) * p[i]) / (ri * ri))
+            fa = real(0.0)
+            if wp.static(av_switch):
+                fa = f_av[i]
             xi = x[i]
             vi = v[i]
             rec[i] = rec16(xi[0], xi[1], xi[2], vi[0], vi[1], vi[2], S[0], S[1], S[2], S[3], S[4], S[5], m[i], ri, c[i],

@@ -83,7 +83,8 @@ class UpdatedLagrangian:
                 outputs=[st.c, self.R_as, self.f_av, sv.istate, sv.trip_ids],
                 device=sv.device,
             )
-        if sv.pipeline.packed_gather:
+        if sv.pipeline.packed_gather == 1 or (sv.pipeline.packed_gather == 2 and sv.pipeline.split_stress):
+            # (in columns without the split, the strain-rate pass has written the stress columns)
             wp.launch(self.k.pack_gather, dim=m.n, inputs=[st.x, st.v, m.mass, st.rho, st.s, st.p, st.c, self.f_av,
                                                          sv.cond], outputs=[self.rec, self.cols], device=sv.device)
         wp.launch(
