@@ -112,9 +112,14 @@ def interpolate(x, vol, f, y, h, kind="cubic_spline", dim=3, shepard=True, devic
 
 
 def device_free_bytes(device):
-    """Free memory of a CUDA device [B], or None on the CPU (the host's memory is not checked)."""
+    """Free memory of a CUDA device [B], or None on the CPU (the host's memory is not checked). After a
+    synchronisation: a memory pool returns what was freed to the device then (its release threshold is 0 unless
+    set)."""
     d = wp.get_device(device)
-    return int(d.free_memory) if d.is_cuda else None
+    if not d.is_cuda:
+        return None
+    wp.synchronize_device(d)
+    return int(d.free_memory)
 
 
 class VerletList:
