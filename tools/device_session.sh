@@ -52,6 +52,11 @@
 #   1900 s to 600 us on an H200), head_tl, largest, spheric2; the total-Lagrangian step's DRAM bytes, every kernel
 #   of a step (NCU_FORMS=total_lagrangian NCU_KERNELS='.' NCU_SKIP=20 NCU_COUNT=12 ncu: Memory Throughput [GB/s] x
 #   Duration, a kernel at a time, against the floor's count, BENCHMARKS "The bytes themselves are near the floor")
+# Next (after the 2026-12-24 fourth-session H200 lease, docs/gpu_runs/2026-12-24c_h200: ul, big, tests ran; the
+#   machine was taken back before head_ul/head_tl): the 5e7 head in total-Lagrangian form (lease_c.sh head_tl, the
+#   grid pairs by itself) and with the updated-Lagrangian grid on an H100 (HEAD_NB=grid lease_c.sh head_ul), then
+#   lease_c.sh tlbytes (the total-Lagrangian DRAM bytes of every kernel against the floor), ncu (the prefetched
+#   passes), largest (LARGE_N=650 with the grid, about 2.7e8 particles), ul on an H100 (the 5x there)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the
