@@ -318,7 +318,8 @@ def main(args):
     if any(not 0.0 < c <= 2.0 for _, c in variants):
         from .errors import InputError
 
-        raise InputError("--grid-cell", f"{[c for _, c in variants]!r}: a cell is more than 0 and at most 2 support radii")
+        raise InputError("--grid-cell",
+                         f"{[c for _, c in variants]!r}: a cell is more than 0 and at most 2 support radii")
     if args.variants:
         variants = [(False, 1.0), (True, 1.0), (False, 0.5), (True, 0.5)]
     forms = ["updated_lagrangian", "total_lagrangian"] if args.formulation == "both" else args.formulation.split(",")
