@@ -150,6 +150,8 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
                                            prefetch_pairs=prefetch)
         settings = SolverSettings(sim.case)
         settings.grid_cell = grid_cell
+        sim.solver = None
+        gc.collect()  # the first solver's arrays freed before this one sizes its list against the free memory
         sim.solver = Solver(sim.model, sim.state, sim.pipeline, settings)
     if sim.solver.verlet is not None:
         sim.solver.verlet.force_every = int(rebuild_every)
@@ -314,14 +316,19 @@ def _table(rows, frame_every=100):
 
 def main(args):
     rows = []
-    variants = [(False, float(c)) for c in str(getattr(args, "grid_cell", "1")).split(",")]
-    if any(not 0.0 < c <= 2.0 for _, c in variants):
+    text = str(getattr(args, "grid_cell", "1"))
+    try:
+        cells = [float(c) for c in text.split(",")]
+    except ValueError:
+        cells = []
+    if not cells or any(not 0.0 < c <= 2.0 for c in cells):
         from .errors import InputError
 
-        raise InputError("--grid-cell",
-                         f"{[c for _, c in variants]!r}: a cell is more than 0 and at most 2 support radii")
-    if args.variants:
-        variants = [(False, 1.0), (True, 1.0), (False, 0.5), (True, 0.5)]
+        raise InputError("--grid-cell", f"{text!r}: cells of more than 0 and at most 2 support radii, comma-separated")
+    if args.variants and 0.5 not in cells:
+        cells.append(0.5)
+    # (split constitutive pass, hash-grid cell / 2h) of the updated-Lagrangian rows
+    variants = [(split, c) for c in cells for split in ((False, True) if args.variants else (False,))]
     forms = ["updated_lagrangian", "total_lagrangian"] if args.formulation == "both" else args.formulation.split(",")
     bad = [f for f in forms if f not in FORMULATIONS]
     if bad:

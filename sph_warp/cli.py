@@ -53,9 +53,9 @@ def _parser():
                    help="also time the split constitutive pass and a hash-grid cell of h (half the support radius), "
                         "and for --tl-pairs grid a reference cell of 2h (one cell a support radius)")
     b.add_argument("--grid-cell", default="1", metavar="C[,C]",
-                   help="hash-grid cell over the support radius 2h of the updated-Lagrangian and fluid rows, "
+                   help="hash-grid cell over the support radius 2h of the updated-Lagrangian rows, "
                         "comma-separated for several (with the list the grid serves only its builds, whose radius "
-                        "is (1 + skin) 2h; default 1)")
+                        "is (1 + skin) 2h; default 1; --variants adds 0.5)")
     b.add_argument("--baseline", default=None, metavar="PATH",
                    help="the naive port (../shared/bench/naive_solid_sph.py) to run at the same N in this process; "
                         "the table gives its ms/step and the ratio")

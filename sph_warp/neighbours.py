@@ -115,9 +115,12 @@ def device_free_bytes(device):
     """Free memory of a CUDA device [B], or None on the CPU (the host's memory is not checked). After a
     synchronisation: a memory pool returns what was freed to the device then (its release threshold is 0 unless
     set)."""
+    import gc
+
     d = wp.get_device(device)
     if not d.is_cuda:
         return None
+    gc.collect()  # an earlier simulation of this process (its solver is a reference cycle) frees its arrays
     wp.synchronize_device(d)
     return int(d.free_memory)
 
@@ -136,7 +139,7 @@ class VerletList:
     SLACK = 8  # pairs a particle of room beyond the headroom (a small body compresses as a whole)
     FULL = 0.85
     # the rows are an int32 array of shape (width, n): Warp keeps a 2D array's strides in int32 bytes (so n <= 2^29
-    # particles, the column stride 4 n) and computes the offset of nbr[k, i] in 64 bits, so the entries in all
+    # particles: 4 n bytes from row k to row k + 1) and computes the offset of nbr[k, i] in 64 bits, so the entries in all
     # may pass 2^31; what bounds them is the device's memory
     MAX_PARTICLES = (2**31 - 1) // 4
     MEMORY_SHARE = 0.9  # of the device's free memory [-] the rows may take when they are (re)allocated

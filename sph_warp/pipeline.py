@@ -36,13 +36,14 @@ def _lattice_pairs(case, reach):
 REST_BYTES = 250
 
 
-def _list_fits(case, free_bytes=None, precision=None):
+def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     """Whether the Verlet list of the case can be held: its rows (a row for every particle of the scene, as wide as
     sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle (VerletList.MAX_PARTICLES) and,
     where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the model (REST_BYTES a
-    particle); if not, the case runs with the grid and says so. The widest row: the pairs of a lattice within
-    (1 + neighbour_skin) 2h, with 10 % to spare (a lattice point's count exceeds the sphere's volume by up to 4 %
-    at h / dx 1.2-2)."""
+    particle, and the total-Lagrangian bodies' stored pairs where tl_pairs is "stored"); if not, the case runs
+    with the grid and says so (a model whose other arrays outgrow the estimate stops at its start with a message
+    naming simulation.neighbours). The widest row: the pairs of a lattice within (1 + neighbour_skin) 2h, with
+    10 % to spare (a lattice point's count exceeds the sphere's volume by up to 4 % at h / dx 1.2-2)."""
     import math
     import warnings
 
@@ -53,6 +54,9 @@ def _list_fits(case, free_bytes=None, precision=None):
     per = _lattice_pairs(case, 2.0 * sim["smoothing_ratio"] * (1.0 + sim["neighbour_skin"]))
     rows = 4 * n * (math.ceil(VerletList.HEADROOM * 1.1 * per) + VerletList.SLACK)
     rest = REST_BYTES * n * (2 if (precision or sim.get("precision")) == "f64" else 1)
+    if tl_pairs == "stored":  # the reference pairs' rows, 4 B a pair (as _tl_pairs counts them)
+        n_tl = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
+        rest += 4 * 1.1 * n_tl * _lattice_pairs(case, 2.0 * sim["smoothing_ratio"])
     if n <= VerletList.MAX_PARTICLES and (free_bytes is None
                                           or rows + rest <= VerletList.MEMORY_SHARE * free_bytes):
         return True
@@ -195,6 +199,9 @@ class Pipeline:
         tl = case.total_lagrangian
         forms = tuple(f for f in FORMULATIONS if any(b["formulation"] == f for b in case.bodies))
         contact = len({b.get("_group", 0) for b in case.bodies}) > 1
+        tl_pairs = _tl_pairs(case, tl) if TOTAL in forms else tl.get("pairs", "stored")
+        neighbour_list = UPDATED in forms and sim["neighbours"] == "list" and _list_fits(
+            case, free_bytes, precision, tl_pairs if TOTAL in forms else None)
         return cls(
             dim=case.dim,
             precision=precision or sim["precision"],
@@ -217,7 +224,7 @@ class Pipeline:
             or (KM.ELASTICITY_CODES["hypoelastic"],),
             hourglass=TOTAL in forms and tl["hourglass"] > 0.0,
             reference_update=TOTAL in forms and tl["reference_update_stretch"] is not None,
-            tl_pairs=_tl_pairs(case, tl) if TOTAL in forms else tl.get("pairs", "stored"),
+            tl_pairs=tl_pairs,
             contact=contact,
             contact_friction=contact and case.contact["friction"] > 0.0,
             boundary_repulsion=case.boundary_repulsion is not None,
@@ -226,7 +233,7 @@ class Pipeline:
             johnson_cook=any(m.get("johnson_cook") is not None for m in mats),
             failure=any(material_fails(m) for m in mats),
             av_switch=(av["alpha"] > 0.0 or av["beta"] > 0.0) and av.get("switch", "none") == "balsara",
-            neighbour_list=UPDATED in forms and sim["neighbours"] == "list" and _list_fits(case, free_bytes, precision),
+            neighbour_list=neighbour_list,
         )
 
     def _eos(self):

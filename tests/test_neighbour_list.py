@@ -200,6 +200,13 @@ def test_a_model_whose_list_would_not_fit_runs_with_the_grid():
     assert _list_fits(case(50_000_000), free_bytes=50e9)
     with pytest.warns(UserWarning, match="particles its rows reach"):
         assert not _list_fits(case(VerletList.MAX_PARTICLES + 1))
+    # a mixed scene's total-Lagrangian stored pairs count too: 7.5e7 particles' rows (42.9 GB) and the rest
+    # (18.8 GB) fit the 63 GB (90 % of 70 GB free) without them, not with the 8.1 GB of 2.5e7 such particles' pairs
+    mixed = case(50_000_000)
+    mixed.bodies.append({"points": range(25_000_000), "formulation": "total_lagrangian"})
+    assert _list_fits(mixed, free_bytes=70e9, tl_pairs="grid")
+    with pytest.warns(UserWarning, match="runs with the grid"):
+        assert not _list_fits(mixed, free_bytes=70e9, tl_pairs="stored")
 
 
 @pytest.mark.parametrize("scene,t_end,switch,packed", [(disc, 1.2e-5, False, 1), (disc, 1.2e-5, False, 2),

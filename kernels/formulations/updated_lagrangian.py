@@ -777,8 +777,8 @@ def make_updated_lagrangian_kernels(cfg, core):
         """What the momentum pass reads of a neighbour, in one record (packed_gather = 1): x [m], v [m/s],
         sigma / rho^2 (symmetric, [m^5/(kg s^2)]), m [kg], rho [kg/m^3], c [m/s], the Balsara factor; with the
         arithmetic of the unpacked pass, so that the two give the same bits. In columns (2) the strain-rate pass
-        writes the stress columns itself (`pack_stress`); this pass writes them only after a constitutive update of
-        its own (split_stress)."""
+        writes the stress columns itself (`pack_stress`); this pass writes them only after the split constitutive
+        update (`stress_update`, split_stress)."""
         if cond[0] == 0:
             return
         i = wp.tid()
