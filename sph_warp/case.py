@@ -140,8 +140,8 @@ TOTAL_LAGRANGIAN = Table(
         "pairs": (Choice(("stored", "grid"), "where each step takes the reference neighbours from: stored (a pair "
                          "list, 4 bytes a pair: about 290 bytes a particle in 3D) or grid (the reference cell list "
                          "swept in every pass: about 8 bytes a particle, more candidates per pass, 2.7x slower on an "
-                         "H200); the results are identical; past about 2.7e7 particles in 3D (2^31 pairs) the run "
-                         "takes grid by itself"), "stored"),
+                         "H200); the results are identical; where the stored pairs would not fit the device's "
+                         "free memory the run takes grid by itself"), "stored"),
     },
     doc="settings of the total-Lagrangian bodies (bodies[].formulation = \"total_lagrangian\")",
 )

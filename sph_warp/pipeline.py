@@ -12,7 +12,7 @@ import numpy as np
 
 import warp as wp
 
-from .formulations.total_lagrangian import MAX_STORED_PAIRS
+from .formulations.total_lagrangian import MAX_PARTICLES, MEMORY_SHARE
 from .kernels import materials as KM
 
 __all__ = ["Pipeline", "UPDATED", "TOTAL", "FORMULATIONS", "material_fails"]
@@ -68,11 +68,17 @@ def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     return False
 
 
-def _tl_pairs(case, tl):
-    """total_lagrangian.pairs of the case: a stored list ("stored", the default) only where its int32 indices reach
-    its rows (at most MAX_STORED_PAIRS entries; a row: the pairs of a lattice's inner particle within 2h, with 10 %
-    to spare), else the reference cells swept in each pass ("grid": the same sums, no list), which the case is
-    told."""
+# device memory a total-Lagrangian particle takes besides its stored pairs [B] (the bench's count with the grid
+# source: 391 in f32), doubled in f64
+TL_REST_BYTES = 400
+
+
+def _tl_pairs(case, tl, free_bytes=None, precision=None):
+    """total_lagrangian.pairs of the case: a stored list ("stored", the default) only where its rows (4 B a pair;
+    a row: the pairs of a lattice's inner particle within 2h, with 10 % to spare) reach every particle
+    (MAX_PARTICLES) and, where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the
+    model (TL_REST_BYTES a particle); else the reference cells swept in each pass ("grid": the same sums, no
+    list), which the case is told."""
     import warnings
 
     want = tl.get("pairs", "stored")
@@ -80,11 +86,16 @@ def _tl_pairs(case, tl):
         return want
     n = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
     per = _lattice_pairs(case, 2.0 * case.simulation["smoothing_ratio"])
-    if 1.1 * n * per <= MAX_STORED_PAIRS:
+    rows = 4 * 1.1 * n * per
+    rest = TL_REST_BYTES * n * (2 if (precision or case.simulation.get("precision")) == "f64" else 1)
+    if n <= MAX_PARTICLES and (free_bytes is None or rows + rest <= MEMORY_SHARE * free_bytes):
         return want
+    why = (f"past the {MAX_PARTICLES:.3g} particles its rows reach" if n > MAX_PARTICLES else
+           f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's {free_bytes / 1e9:.1f} "
+           f"GB free")
     warnings.warn(f"{case.path}: total_lagrangian.pairs = \"stored\" would hold about {n * per:.3g} reference pairs "
-                  f"for {n} particles, past the 2^31 entries its indices reach: this case sweeps the reference "
-                  f"cells instead (pairs = \"grid\")")
+                  f"for {n} particles ({rows / 1e9:.1f} GB), {why}: this case sweeps the reference cells instead "
+                  f"(pairs = \"grid\")")
     return "grid"
 
 
@@ -199,7 +210,7 @@ class Pipeline:
         tl = case.total_lagrangian
         forms = tuple(f for f in FORMULATIONS if any(b["formulation"] == f for b in case.bodies))
         contact = len({b.get("_group", 0) for b in case.bodies}) > 1
-        tl_pairs = _tl_pairs(case, tl) if TOTAL in forms else tl.get("pairs", "stored")
+        tl_pairs = _tl_pairs(case, tl, free_bytes, precision) if TOTAL in forms else tl.get("pairs", "stored")
         neighbour_list = UPDATED in forms and sim["neighbours"] == "list" and _list_fits(
             case, free_bytes, precision, tl_pairs if TOTAL in forms else None)
         return cls(

@@ -131,8 +131,8 @@ def _assert_brute_force_pairs(sim):
     is_total = m.is_total.numpy().astype(bool) if m.is_total.shape[0] == m.n else np.ones(m.n, bool)
     radius = SUPPORT_FACTOR * m.h
     counts = tl.pair_counts()
-    rows_by_column = tl.pairs.numpy()[: m.n * tl.width].reshape(tl.width, m.n)  # the k-th pair of i at [k, i]
-    assert tl.width == counts.max() and tl.pairs.shape[0] == max(m.n * tl.width, 1)
+    rows_by_column = tl.pairs.numpy()  # the k-th pair of i at [k, i]
+    assert tl.width == counts.max() and tl.pairs.shape == (max(tl.width, 1), max(m.n, 1))
     for i in range(m.n):
         got = rows_by_column[: counts[i], i]
         assert len(np.unique(got)) == len(got)
@@ -204,32 +204,39 @@ def test_prefetched_stored_pairs_give_the_same_bits(device, dim, precision, pref
     assert np.abs(a.state.v.numpy()).max() > 1.0  # the bodies moved
 
 
-def test_a_stored_list_past_int32_is_refused_naming_the_key(device, monkeypatch):
-    """More pairs than a stored list's int32 indices can reach (3.96e9 at 5e7 particles on the GPU) stop the build
-    with a case error that names total_lagrangian.pairs and the way out; the grid source takes the same scene."""
+def test_a_stored_list_that_does_not_fit_is_refused_naming_the_key(device, monkeypatch):
+    """Stored rows that would not fit the device's memory (here: none fit) stop the build with a case error that
+    names total_lagrangian.pairs and the way out; the grid source takes the same scene."""
     from sph_warp.errors import CaseError
     from sph_warp.formulations import total_lagrangian as TL
 
-    monkeypatch.setattr(TL, "MAX_STORED_PAIRS", 100)
+    monkeypatch.setattr(TL, "stored_rows_fit", lambda device, n, width, held=0: False)
     with pytest.raises(CaseError) as e:
         _sim(2, "stored", "f64", device)
     assert e.value.key == "total_lagrangian.pairs" and 'pairs = "grid"' in str(e.value)
     assert _sim(2, "grid", "f64", device).solver.total.n_pairs > 100
 
 
-def test_a_model_past_the_stored_lists_reach_sweeps_the_cells():
-    """A total-Lagrangian model whose reference pairs would overflow a stored list's int32 indices (the 5e7-particle
-    head: about 3.9e9 pairs) is given the grid source with a warning (the same sums, no list), as the
-    updated-Lagrangian list hands such models to the hash grid; a model of ordinary size keeps the stored list."""
+def test_a_model_whose_stored_pairs_would_not_fit_sweeps_the_cells():
+    """A total-Lagrangian model whose stored rows (4 B a pair, about 81 pairs a particle at h = 1.3 dx with 10 % to
+    spare) and the rest of the model (TL_REST_BYTES) would not fit the device's free memory is given the grid
+    source with a warning (the same sums, no list), as the updated-Lagrangian list hands such models to the hash
+    grid: the 5e7-particle head (about 3.9e9 pairs, 16.2 GB; 36.2 GB with the rest) keeps its stored pairs with
+    80 GB free, or where no free memory is given (the CPU), and sweeps the cells with 30 GB free."""
     from types import SimpleNamespace
 
+    from sph_warp.formulations.total_lagrangian import MAX_PARTICLES
     from sph_warp.pipeline import _tl_pairs
 
     def case(n):  # (a range stands for the body's points: only their number is read)
         return SimpleNamespace(simulation={"smoothing_ratio": 1.3}, dim=3, path="big.toml",
                                bodies=[{"formulation": "total_lagrangian", "points": range(n)}])
 
-    with pytest.warns(UserWarning, match="big.toml: total_lagrangian.pairs"):
-        assert _tl_pairs(case(30_000_000), {}) == "grid"
-    assert _tl_pairs(case(30_000_000), {"pairs": "grid"}) == "grid"
-    assert _tl_pairs(case(1_000_000), {}) == "stored"
+    assert _tl_pairs(case(50_000_000), {}) == "stored"
+    assert _tl_pairs(case(50_000_000), {}, free_bytes=80e9) == "stored"
+    with pytest.warns(UserWarning, match="big.toml: total_lagrangian.pairs.*36.2 GB with the rest"):
+        assert _tl_pairs(case(50_000_000), {}, free_bytes=30e9) == "grid"
+    with pytest.warns(UserWarning, match="particles its rows reach"):
+        assert _tl_pairs(case(MAX_PARTICLES + 1), {}) == "grid"
+    assert _tl_pairs(case(50_000_000), {"pairs": "grid"}, free_bytes=1e9) == "grid"
+    assert _tl_pairs(case(1_000_000), {}, free_bytes=80e9) == "stored"

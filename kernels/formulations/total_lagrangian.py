@@ -190,17 +190,17 @@ def make_total_lagrangian_kernels(cfg, core):
                    radius: real, lo: vec3, inv_cell: real, dims: wp.vec3i, cell_start: wp.array(dtype=wp.int32),
                    cell_end: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32),
                    # outputs
-                   pairs: wp.array(dtype=wp.int32)):
+                   pairs: wp.array2d(dtype=wp.int32)):
         """The pairs of count_pairs in the order the passes of the `grid` source visit them, in rows of a fixed
-        width stored by column: the k-th pair of particle i at pairs[k n + i] (n particles), so that the threads
-        of a warp, consecutive particles, read their k-th pairs from one cache line."""
+        width stored by column: the k-th pair of particle i at pairs[k, i] (an array of shape (width, n)), so that
+        the threads of a warp, consecutive particles, read their k-th pairs from one cache line; Warp computes the
+        2D offsets in 64 bits, so the rows may hold more than 2^31 pairs in all."""
         i = wp.tid()
         if not total(is_total, i):
             return
         Xi = X[i]
         r2max = radius * radius
         hc = home_cell(Xi, lo, inv_cell, dims)
-        n_all = X.shape[0]
         n = int(0)
         for a in range(n_sweep):
             cell = swept_cell(hc, a, dims)
@@ -208,12 +208,12 @@ def make_total_lagrangian_kernels(cfg, core):
                 for k in range(cell_start[cell], cell_end[cell]):
                     j = ids[k]
                     if accept(i, j, Xi, X, group, r2max):
-                        pairs[n * n_all + i] = j
+                        pairs[n, i] = j
                         n += 1
 
     # how a pass visits the pairs of particle i: for a in range(sweeps): c = cell(a); for k in range(first, last):
     # j = pair_at(k) (and, from the grid, skip j unless accept): one sweep of i's row, k from 0 to counts[i] and
-    # j = pairs[k n + i] (`stored`), or the n_sweep cells with pairs = the particle ids sorted by cell (`grid`)
+    # j = pairs[k, i] (`stored`), or the n_sweep cells with pairs[0] = the particle ids sorted by cell (`grid`)
     sweeps = n_sweep if grid else 1
     # stored pairs: the deformation and momentum passes load the next pair's index (1, the default; the step 16 %
     # shorter on an H200 at 1e6), or its index and reference position (2; 4 %, the three more live registers most
@@ -252,29 +252,29 @@ def make_total_lagrangian_kernels(cfg, core):
         return counts[i]
 
     @wp.func(module=module)
-    def pair_at(pairs: wp.array(dtype=wp.int32), k: int, i: int, n: int) -> int:
-        """The particle at position k of i's pass: the k-th id of the cells' sorted ids (`grid`), or the k-th
-        pair of i's row by column (`stored`, n particles)."""
+    def pair_at(pairs: wp.array2d(dtype=wp.int32), k: int, i: int) -> int:
+        """The particle at position k of i's pass: the k-th id of the cells' sorted ids (`grid`, pairs of shape
+        (1, n)), or the k-th pair of i's row by column (`stored`, shape (width, n))."""
         if wp.static(grid):
-            return pairs[k]
-        return pairs[k * n + i]
+            return pairs[0, k]
+        return pairs[k, i]
 
     @wp.func(module=module)
-    def next_at(pairs: wp.array(dtype=wp.int32), X: wp.array(dtype=vec3), k: int, end: int, i: int, j_in: int,
+    def next_at(pairs: wp.array2d(dtype=wp.int32), X: wp.array(dtype=vec3), k: int, end: int, i: int, j_in: int,
                 Xj_in: vec3):
         """The particle at position k of i's pass and (prefetch 2) its reference position [m], where k < end; else
         j_in, Xj_in."""
         j = j_in
         Xj = Xj_in
         if k < end:
-            j = pair_at(pairs, k, i, X.shape[0])
+            j = pair_at(pairs, k, i)
             if wp.static(prefetch == 2):
                 Xj = X[j]
         return j, Xj
 
     @wp.func(module=module)
     def row_start(i: int, cell: int, counts: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
-                  cell_end: wp.array(dtype=wp.int32), pairs: wp.array(dtype=wp.int32), X: wp.array(dtype=vec3)):
+                  cell_end: wp.array(dtype=wp.int32), pairs: wp.array2d(dtype=wp.int32), X: wp.array(dtype=vec3)):
         """The range k0..k1 of i's pass over `cell` (the whole row for stored pairs), and the first particle and its
         reference position where they are prefetched."""
         k0 = first_pair(i, cell, counts, cell_start)
@@ -286,7 +286,7 @@ def make_total_lagrangian_kernels(cfg, core):
         return k0, k1, jn, Xn
 
     @wp.func(module=module)
-    def row_step(pairs: wp.array(dtype=wp.int32), X: wp.array(dtype=vec3), k: int, k1: int, i: int, jn: int,
+    def row_step(pairs: wp.array2d(dtype=wp.int32), X: wp.array(dtype=vec3), k: int, k1: int, i: int, jn: int,
                  Xn: vec3):
         """Position k of i's pass: the particle, its reference position [m] (from the grid: loaded by the pass
         once the particle is accepted), and the next particle and position where they are prefetched (jn, Xn
@@ -298,7 +298,7 @@ def make_total_lagrangian_kernels(cfg, core):
         if wp.static(prefetch != 0):
             jn_next, Xn_next = next_at(pairs, X, k + 1, k1, i, jn, Xn)
         else:
-            j = pair_at(pairs, k, i, X.shape[0])
+            j = pair_at(pairs, k, i)
         if wp.static(prefetch != 2 and not grid):
             Xj = X[j]
         return j, Xj, jn_next, Xn_next
@@ -312,7 +312,7 @@ def make_total_lagrangian_kernels(cfg, core):
     # ------------------------------------------------------------------ shape matrix and its (pseudo-)inverse
     @wp.kernel(module=module)
     def shape_matrix(X: wp.array(dtype=vec3), vol: wp.array(dtype=real), counts: wp.array(dtype=wp.int32),
-                     pairs: wp.array(dtype=wp.int32), group: wp.array(dtype=wp.int32), lo: vec3, inv_cell: real,
+                     pairs: wp.array2d(dtype=wp.int32), group: wp.array(dtype=wp.int32), lo: vec3, inv_cell: real,
                      dims: wp.vec3i, cell_start: wp.array(dtype=wp.int32), cell_end: wp.array(dtype=wp.int32),
                      radius: real, h: real,
                      # outputs
@@ -326,7 +326,7 @@ def make_total_lagrangian_kernels(cfg, core):
         for sw in range(sweeps):
             cell = pass_cell(hc, sw, dims)
             for k in range(first_pair(i, cell, counts, cell_start), end_pair(i, cell, counts, cell_end)):
-                j = pair_at(pairs, k, i, X.shape[0])
+                j = pair_at(pairs, k, i)
                 if wp.static(grid):
                     if not accept(i, j, Xi, X, group, r2max):
                         continue
@@ -403,7 +403,7 @@ def make_total_lagrangian_kernels(cfg, core):
         v: wp.array(dtype=vec3),
         vol: wp.array(dtype=real),
         counts: wp.array(dtype=wp.int32),
-        pairs: wp.array(dtype=wp.int32),
+        pairs: wp.array2d(dtype=wp.int32),
         group: wp.array(dtype=wp.int32),
         lo: vec3,
         inv_cell: real,
@@ -623,7 +623,7 @@ def make_total_lagrangian_kernels(cfg, core):
         m: wp.array(dtype=real),
         vol: wp.array(dtype=real),
         counts: wp.array(dtype=wp.int32),
-        pairs: wp.array(dtype=wp.int32),
+        pairs: wp.array2d(dtype=wp.int32),
         group: wp.array(dtype=wp.int32),
         lo: vec3,
         inv_cell: real,

@@ -2,7 +2,7 @@
 configuration, its cell list and fixed pair list (built on the device), the shape matrices, and the launches.
 
 `total_lagrangian.pairs` picks where the passes take the pairs from: "stored" (the default) lists them once (rows
-as wide as the longest, stored by column: the k-th pair of particle i at pairs[k n + i]; 4 bytes a pair, about 300
+as wide as the longest, stored by column: the k-th pair of particle i at pairs[k, i]; 4 bytes a pair, about 300
 bytes a particle in 3D), "grid" sweeps the reference cell list in every pass (about 8 bytes a particle: the ids
 sorted by cell and the cells' ranges; more candidates per pass). Both visit the same pairs in the same order: the
 results are identical.
@@ -18,11 +18,24 @@ import warp as wp
 
 from ..kernels.smoothing import SUPPORT_FACTOR
 
-__all__ = ["TotalLagrangian", "MAX_STORED_PAIRS"]
+__all__ = ["TotalLagrangian", "MAX_PARTICLES", "MEMORY_SHARE"]
 
-MAX_STORED_PAIRS = int(np.iinfo(np.int32).max)
-"""Most entries a stored list can index (its int32 index k n + i, padding included): about 2.7e7 particles at 78
-neighbours."""
+MAX_PARTICLES = (2**31 - 1) // 4
+"""Most particles whose stored rows a (width, n) int32 array reaches: Warp keeps its strides in int32 bytes (4 n
+from row k to row k + 1) and computes the offset of pairs[k, i] in 64 bits, so the pairs in all may pass 2^31."""
+MEMORY_SHARE = 0.9
+"""Of the device's free memory [-], what the stored rows may take when they are built."""
+
+
+def stored_rows_fit(device, n, width, held=0):
+    """Whether stored rows of `width` pairs for n particles (4 B a pair) reach every particle (MAX_PARTICLES) and,
+    on a GPU, fit its free memory with `held` bytes of rows about to be released (a rebuild)."""
+    from ..neighbours import device_free_bytes
+
+    if n > MAX_PARTICLES:
+        return False
+    free = device_free_bytes(device)
+    return free is None or 4 * width * n <= MEMORY_SHARE * (free + held)
 
 
 class TotalLagrangian:
@@ -119,18 +132,20 @@ class TotalLagrangian:
             cn = counts.numpy()
             self.n_pairs = int(cn.sum(dtype=np.int64))
             self.width = int(cn.max()) if n else 0  # the stored rows' width: the longest row
-            if not self.grid_source and n * self.width > MAX_STORED_PAIRS:
+            held = 4 * self.pairs.size if getattr(self, "pairs", None) is not None and not self.grid_source else 0
+            if not self.grid_source and not stored_rows_fit(sv.device, n, self.width, held):
                 from ..errors import CaseError
 
-                raise CaseError(sv.settings.case_path, f"{n} particles in rows of {self.width} reference pairs do "
-                                f"not fit a stored list (int32 indices, at most 2.1e9 entries: about 2.7e7 particles "
-                                f'at 78 neighbours); set pairs = "grid" (the same results, no list)',
+                raise CaseError(sv.settings.case_path, f"{n} particles in rows of {self.width} reference pairs "
+                                f"({4e-9 * n * self.width:.1f} GB) do not fit the device's free memory as a stored "
+                                f'list; set pairs = "grid" (the same results, no list)',
                                 key="total_lagrangian.pairs")
             self.counts = counts
             if self.grid_source:
-                self.pairs = ids
+                self.pairs = ids.reshape((1, max(n, 1))) if n else wp.zeros((1, 1), dtype=wp.int32)
             else:
-                self.pairs = wp.zeros(max(n * self.width, 1), dtype=wp.int32)
+                self.pairs = None  # the old rows released first (a reference update)
+                self.pairs = wp.zeros((max(self.width, 1), max(n, 1)), dtype=wp.int32)
                 wp.launch(self.k.fill_pairs, dim=n, inputs=[self.X, m.group, m.is_total, real(radius), *cells],
                           outputs=[self.pairs])
                 # the passes do not sweep the cells: drop the list
