@@ -125,6 +125,22 @@ def device_free_bytes(device):
     return int(d.free_memory)
 
 
+# pair rows (the Verlet list's, the total-Lagrangian stored pairs) are int32 arrays of shape (width, n): Warp keeps a
+# 2D array's strides in int32 bytes (so n <= 2^29 particles: 4 n bytes from row k to row k + 1) and computes the
+# offset of rows[k, i] in 64 bits, so the entries in all may pass 2^31; what bounds them is the device's memory
+ROWS_MAX_PARTICLES = (2**31 - 1) // 4
+ROWS_MEMORY_SHARE = 0.9  # of the device's free memory [-] the rows may take when they are (re)allocated
+
+
+def rows_fit(device, n, width, held=0):
+    """Whether pair rows of `width` int32 entries a particle for n particles reach every particle
+    (ROWS_MAX_PARTICLES) and, on a GPU, fit its free memory with `held` bytes of rows about to be released."""
+    if n > ROWS_MAX_PARTICLES:
+        return False
+    free = device_free_bytes(device)
+    return free is None or 4 * width * n <= ROWS_MEMORY_SHARE * (free + held)
+
+
 class VerletList:
     """The solver's Verlet list (kernels/neighbours.py `make_verlet_kernels`): the pairs of the updated-Lagrangian
     sums within R_list = (1 + skin) 2h [m], in rows of `width` pairs a particle stored by column (`counts` [n],
@@ -138,11 +154,6 @@ class VerletList:
     HEADROOM = 1.25
     SLACK = 8  # pairs a particle of room beyond the headroom (a small body compresses as a whole)
     FULL = 0.85
-    # the rows are an int32 array of shape (width, n): Warp keeps a 2D array's strides in int32 bytes (so n <= 2^29
-    # particles: 4 n bytes from row k to row k + 1) and computes the offset of nbr[k, i] in 64 bits, so the entries in all
-    # may pass 2^31; what bounds them is the device's memory
-    MAX_PARTICLES = (2**31 - 1) // 4
-    MEMORY_SHARE = 0.9  # of the device's free memory [-] the rows may take when they are (re)allocated
 
     def __init__(self, solver, skin):
         self.solver = solver
@@ -193,12 +204,8 @@ class VerletList:
         return int(math.ceil(self.HEADROOM * widest)) + self.SLACK
 
     def _fits(self, width):
-        """Whether rows of `width` pairs reach every particle (MAX_PARTICLES) and, on a GPU, fit the free memory
-        with the present rows released."""
-        if self.n > self.MAX_PARTICLES:
-            return False
-        free = device_free_bytes(self.solver.device)
-        return free is None or 4 * width * self.n <= self.MEMORY_SHARE * (free + 4 * self.nbr.size)
+        """Whether rows of `width` pairs fit (`rows_fit`), the present rows released."""
+        return rows_fit(self.solver.device, self.n, width, held=4 * self.nbr.size)
 
     def _allocate(self, widest, width=None):
         width = self._width(widest) if width is None else int(width)

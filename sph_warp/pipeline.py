@@ -12,7 +12,7 @@ import numpy as np
 
 import warp as wp
 
-from .formulations.total_lagrangian import MAX_PARTICLES, MEMORY_SHARE
+from .neighbours import ROWS_MAX_PARTICLES, ROWS_MEMORY_SHARE
 from .kernels import materials as KM
 
 __all__ = ["Pipeline", "UPDATED", "TOTAL", "FORMULATIONS", "material_fails"]
@@ -38,7 +38,7 @@ REST_BYTES = 250
 
 def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     """Whether the Verlet list of the case can be held: its rows (a row for every particle of the scene, as wide as
-    sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle (VerletList.MAX_PARTICLES) and,
+    sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle (ROWS_MAX_PARTICLES) and,
     where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the model (REST_BYTES a
     particle, and the total-Lagrangian bodies' stored pairs where tl_pairs is "stored"); if not, the case runs
     with the grid and says so (a model whose other arrays outgrow the estimate stops at its start with a message
@@ -57,10 +57,10 @@ def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     if tl_pairs == "stored":  # the reference pairs' rows, 4 B a pair (as _tl_pairs counts them)
         n_tl = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
         rest += 4 * 1.1 * n_tl * _lattice_pairs(case, 2.0 * sim["smoothing_ratio"])
-    if n <= VerletList.MAX_PARTICLES and (free_bytes is None
-                                          or rows + rest <= VerletList.MEMORY_SHARE * free_bytes):
+    if n <= ROWS_MAX_PARTICLES and (free_bytes is None
+                                          or rows + rest <= ROWS_MEMORY_SHARE * free_bytes):
         return True
-    why = (f"past the {VerletList.MAX_PARTICLES:.3g} particles its rows reach" if n > VerletList.MAX_PARTICLES else
+    why = (f"past the {ROWS_MAX_PARTICLES:.3g} particles its rows reach" if n > ROWS_MAX_PARTICLES else
            f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's "
            f"{free_bytes / 1e9:.1f} GB free")
     warnings.warn(f"{case.path}: simulation.neighbours = \"list\" would store about {n * per:.3g} pairs for "
@@ -76,8 +76,8 @@ TL_REST_BYTES = 400
 def _tl_pairs(case, tl, free_bytes=None, precision=None):
     """total_lagrangian.pairs of the case: a stored list ("stored", the default) only where its rows (4 B a pair;
     a row: the pairs of a lattice's inner particle within 2h, with 10 % to spare) reach every particle
-    (MAX_PARTICLES) and, where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the
-    model (TL_REST_BYTES a particle); else the reference cells swept in each pass ("grid": the same sums, no
+    (ROWS_MAX_PARTICLES) and, where the device's free memory `free_bytes` [B] is given, fit in it with the rest of
+    the model (TL_REST_BYTES a particle); else the reference cells swept in each pass ("grid": the same sums, no
     list), which the case is told."""
     import warnings
 
@@ -88,9 +88,9 @@ def _tl_pairs(case, tl, free_bytes=None, precision=None):
     per = _lattice_pairs(case, 2.0 * case.simulation["smoothing_ratio"])
     rows = 4 * 1.1 * n * per
     rest = TL_REST_BYTES * n * (2 if (precision or case.simulation.get("precision")) == "f64" else 1)
-    if n <= MAX_PARTICLES and (free_bytes is None or rows + rest <= MEMORY_SHARE * free_bytes):
+    if n <= ROWS_MAX_PARTICLES and (free_bytes is None or rows + rest <= ROWS_MEMORY_SHARE * free_bytes):
         return want
-    why = (f"past the {MAX_PARTICLES:.3g} particles its rows reach" if n > MAX_PARTICLES else
+    why = (f"past the {ROWS_MAX_PARTICLES:.3g} particles its rows reach" if n > ROWS_MAX_PARTICLES else
            f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's {free_bytes / 1e9:.1f} "
            f"GB free")
     warnings.warn(f"{case.path}: total_lagrangian.pairs = \"stored\" would hold about {n * per:.3g} reference pairs "

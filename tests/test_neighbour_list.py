@@ -181,7 +181,7 @@ def test_a_model_whose_list_would_not_fit_runs_with_the_grid():
     past the 2^29 particles whose column stride Warp's int32 strides reach it takes the grid anywhere."""
     from types import SimpleNamespace
 
-    from sph_warp.neighbours import VerletList
+    from sph_warp.neighbours import ROWS_MAX_PARTICLES
     from sph_warp.pipeline import _list_fits
 
     def case(n, precision="f32"):
@@ -199,7 +199,7 @@ def test_a_model_whose_list_would_not_fit_runs_with_the_grid():
         assert not _list_fits(case(50_000_000, "f64"), free_bytes=50e9)
     assert _list_fits(case(50_000_000), free_bytes=50e9)
     with pytest.warns(UserWarning, match="particles its rows reach"):
-        assert not _list_fits(case(VerletList.MAX_PARTICLES + 1))
+        assert not _list_fits(case(ROWS_MAX_PARTICLES + 1))
     # a mixed scene's total-Lagrangian stored pairs count too: 7.5e7 particles' rows (42.9 GB) and the rest
     # (18.8 GB) fit the 63 GB (90 % of 70 GB free) without them, not with the 8.1 GB of 2.5e7 such particles' pairs
     mixed = case(50_000_000)

@@ -210,7 +210,7 @@ def test_a_stored_list_that_does_not_fit_is_refused_naming_the_key(device, monke
     from sph_warp.errors import CaseError
     from sph_warp.formulations import total_lagrangian as TL
 
-    monkeypatch.setattr(TL, "stored_rows_fit", lambda device, n, width, held=0: False)
+    monkeypatch.setattr(TL, "rows_fit", lambda device, n, width, held=0: False)
     with pytest.raises(CaseError) as e:
         _sim(2, "stored", "f64", device)
     assert e.value.key == "total_lagrangian.pairs" and 'pairs = "grid"' in str(e.value)
@@ -225,7 +225,7 @@ def test_a_model_whose_stored_pairs_would_not_fit_sweeps_the_cells():
     80 GB free, or where no free memory is given (the CPU), and sweeps the cells with 30 GB free."""
     from types import SimpleNamespace
 
-    from sph_warp.formulations.total_lagrangian import MAX_PARTICLES
+    from sph_warp.neighbours import ROWS_MAX_PARTICLES
     from sph_warp.pipeline import _tl_pairs
 
     def case(n):  # (a range stands for the body's points: only their number is read)
@@ -237,6 +237,6 @@ def test_a_model_whose_stored_pairs_would_not_fit_sweeps_the_cells():
     with pytest.warns(UserWarning, match="big.toml: total_lagrangian.pairs.*36.2 GB with the rest"):
         assert _tl_pairs(case(50_000_000), {}, free_bytes=30e9) == "grid"
     with pytest.warns(UserWarning, match="particles its rows reach"):
-        assert _tl_pairs(case(MAX_PARTICLES + 1), {}) == "grid"
+        assert _tl_pairs(case(ROWS_MAX_PARTICLES + 1), {}) == "grid"
     assert _tl_pairs(case(50_000_000), {"pairs": "grid"}, free_bytes=1e9) == "grid"
     assert _tl_pairs(case(1_000_000), {}, free_bytes=80e9) == "stored"

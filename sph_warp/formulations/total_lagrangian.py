@@ -17,25 +17,9 @@ import numpy as np
 import warp as wp
 
 from ..kernels.smoothing import SUPPORT_FACTOR
+from ..neighbours import rows_fit  # the stored rows are a (width, n) int32 array like the Verlet list's
 
-__all__ = ["TotalLagrangian", "MAX_PARTICLES", "MEMORY_SHARE"]
-
-MAX_PARTICLES = (2**31 - 1) // 4
-"""Most particles whose stored rows a (width, n) int32 array reaches: Warp keeps its strides in int32 bytes (4 n
-from row k to row k + 1) and computes the offset of pairs[k, i] in 64 bits, so the pairs in all may pass 2^31."""
-MEMORY_SHARE = 0.9
-"""Of the device's free memory [-], what the stored rows may take when they are built."""
-
-
-def stored_rows_fit(device, n, width, held=0):
-    """Whether stored rows of `width` pairs for n particles (4 B a pair) reach every particle (MAX_PARTICLES) and,
-    on a GPU, fit its free memory with `held` bytes of rows about to be released (a rebuild)."""
-    from ..neighbours import device_free_bytes
-
-    if n > MAX_PARTICLES:
-        return False
-    free = device_free_bytes(device)
-    return free is None or 4 * width * n <= MEMORY_SHARE * (free + held)
+__all__ = ["TotalLagrangian"]
 
 
 class TotalLagrangian:
@@ -133,7 +117,7 @@ class TotalLagrangian:
             self.n_pairs = int(cn.sum(dtype=np.int64))
             self.width = int(cn.max()) if n else 0  # the stored rows' width: the longest row
             held = 4 * self.pairs.size if getattr(self, "pairs", None) is not None and not self.grid_source else 0
-            if not self.grid_source and not stored_rows_fit(sv.device, n, self.width, held):
+            if not self.grid_source and not rows_fit(sv.device, n, self.width, held):
                 from ..errors import CaseError
 
                 raise CaseError(sv.settings.case_path, f"{n} particles in rows of {self.width} reference pairs "
