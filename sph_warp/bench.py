@@ -132,12 +132,10 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     the next pair's index, 1, or index and position, 2, before the current pair is computed; 0 as each iteration
     comes; None: the default)."""
     import dataclasses
-    import gc
 
     from .pipeline import Pipeline
     from .solver import Solver, SolverSettings
 
-    gc.collect()  # the last row's simulation (its arrays hold device memory this row's list is sized against)
     case = parse_case(bench_case_text(n1, precision, kernel, formulation, particle_order, tl_pairs, neighbours, skin),
                       f"<bench {n1}>")
     sim = Simulation(case, device=device)
@@ -150,8 +148,6 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
                                            prefetch_pairs=prefetch)
         settings = SolverSettings(sim.case)
         settings.grid_cell = grid_cell
-        sim.solver = None
-        gc.collect()  # the first solver's arrays freed before this one sizes its list against the free memory
         sim.solver = Solver(sim.model, sim.state, sim.pipeline, settings)
     if sim.solver.verlet is not None:
         sim.solver.verlet.force_every = int(rebuild_every)

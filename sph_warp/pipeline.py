@@ -32,18 +32,44 @@ def _lattice_pairs(case, reach):
 
 
 # device memory a particle takes besides the Verlet list's rows [B] (the bench's count with the grid: 204 in f32,
-# 232 at the 5e7-particle head model's peak), doubled in f64, for the choice of the list below
+# 232 at the 5e7-particle head model's peak), and a total-Lagrangian particle besides its stored pairs (391 with
+# the grid source), each doubled in f64, for the choice of the pairs' sources below
 REST_BYTES = 250
+TL_REST_BYTES = 400
+
+
+def _value_bytes(case, precision):
+    """Bytes a value of the case's precision takes, over those of f32 (1 or 2)."""
+    return 2 if (precision or case.simulation.get("precision")) == "f64" else 1
+
+
+def _stored_pairs(case):
+    """The total-Lagrangian particles of the case, the reference pairs of a lattice's inner particle within 2h, and
+    the bytes of their stored rows (4 a pair, rows as wide as the longest: those pairs with 10 % to spare)."""
+    n = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
+    per = _lattice_pairs(case, 2.0 * case.simulation["smoothing_ratio"])
+    return n, per, 4 * 1.1 * n * per
+
+
+def _rows_unfit(n, need, free_bytes):
+    """Why pair rows (sph_warp.neighbours.rows_fit) for n particles, in a model of `need` bytes [B] in all, cannot
+    be held, or None where they can: past ROWS_MAX_PARTICLES, or past ROWS_MEMORY_SHARE of the device's free
+    memory `free_bytes` [B] (None: not checked)."""
+    if n > ROWS_MAX_PARTICLES:
+        return f"past the {ROWS_MAX_PARTICLES:.3g} particles its rows reach"
+    if free_bytes is not None and need > ROWS_MEMORY_SHARE * free_bytes:
+        return f"{need / 1e9:.1f} GB with the rest of the model, more than the device's {free_bytes / 1e9:.1f} GB free"
+    return None
 
 
 def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     """Whether the Verlet list of the case can be held: its rows (a row for every particle of the scene, as wide as
-    sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle (ROWS_MAX_PARTICLES) and,
-    where the device's free memory `free_bytes` [B] is given, fit in it with the rest of the model (REST_BYTES a
-    particle, and the total-Lagrangian bodies' stored pairs where tl_pairs is "stored"); if not, the case runs
-    with the grid and says so (a model whose other arrays outgrow the estimate stops at its start with a message
-    naming simulation.neighbours). The widest row: the pairs of a lattice within (1 + neighbour_skin) 2h, with
-    10 % to spare (a lattice point's count exceeds the sphere's volume by up to 4 % at h / dx 1.2-2)."""
+    sph_warp.neighbours.VerletList makes it, 4 B a pair) reach every particle and, where the device's free memory
+    `free_bytes` [B] is given, fit in it with the rest of the model (REST_BYTES a particle, and the
+    total-Lagrangian bodies' stored pairs where tl_pairs is "stored"): `_rows_unfit`. If not, the case runs with
+    the grid and says so (a model whose other arrays outgrow the estimate stops at its start with a message naming
+    simulation.neighbours). The widest row: the pairs of a lattice within (1 + neighbour_skin) 2h, with 10 % to
+    spare (a lattice point's count exceeds the sphere's volume by up to 4 % at h / dx 1.2-2)."""
     import math
     import warnings
 
@@ -53,49 +79,34 @@ def _list_fits(case, free_bytes=None, precision=None, tl_pairs=None):
     n = sum(len(b["points"]) for b in case.bodies)
     per = _lattice_pairs(case, 2.0 * sim["smoothing_ratio"] * (1.0 + sim["neighbour_skin"]))
     rows = 4 * n * (math.ceil(VerletList.HEADROOM * 1.1 * per) + VerletList.SLACK)
-    rest = REST_BYTES * n * (2 if (precision or sim.get("precision")) == "f64" else 1)
-    if tl_pairs == "stored":  # the reference pairs' rows, 4 B a pair (as _tl_pairs counts them)
-        n_tl = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
-        rest += 4 * 1.1 * n_tl * _lattice_pairs(case, 2.0 * sim["smoothing_ratio"])
-    if n <= ROWS_MAX_PARTICLES and (free_bytes is None
-                                          or rows + rest <= ROWS_MEMORY_SHARE * free_bytes):
+    rest = REST_BYTES * n * _value_bytes(case, precision)
+    if tl_pairs == "stored":
+        rest += _stored_pairs(case)[2]
+    why = _rows_unfit(n, rows + rest, free_bytes)
+    if why is None:
         return True
-    why = (f"past the {ROWS_MAX_PARTICLES:.3g} particles its rows reach" if n > ROWS_MAX_PARTICLES else
-           f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's "
-           f"{free_bytes / 1e9:.1f} GB free")
     warnings.warn(f"{case.path}: simulation.neighbours = \"list\" would store about {n * per:.3g} pairs for "
                   f"{n} particles ({rows / 1e9:.1f} GB), {why}: this case runs with the grid instead")
     return False
 
 
-# device memory a total-Lagrangian particle takes besides its stored pairs [B] (the bench's count with the grid
-# source: 391 in f32), doubled in f64
-TL_REST_BYTES = 400
-
-
 def _tl_pairs(case, tl, free_bytes=None, precision=None):
-    """total_lagrangian.pairs of the case: a stored list ("stored", the default) only where its rows (4 B a pair;
-    a row: the pairs of a lattice's inner particle within 2h, with 10 % to spare) reach every particle
-    (ROWS_MAX_PARTICLES) and, where the device's free memory `free_bytes` [B] is given, fit in it with the rest of
-    the model (TL_REST_BYTES a particle); else the reference cells swept in each pass ("grid": the same sums, no
-    list), which the case is told."""
+    """total_lagrangian.pairs of the case: a stored list ("stored", the default) only where its rows
+    (`_stored_pairs`) reach every particle and, where the device's free memory `free_bytes` [B] is given, fit in
+    it with the rest of the model (TL_REST_BYTES a particle): `_rows_unfit`; else the reference cells swept in each
+    pass ("grid": the same sums, no list), which the case is told."""
     import warnings
 
     want = tl.get("pairs", "stored")
     if want != "stored":
         return want
-    n = sum(len(b["points"]) for b in case.bodies if b["formulation"] == TOTAL)
-    per = _lattice_pairs(case, 2.0 * case.simulation["smoothing_ratio"])
-    rows = 4 * 1.1 * n * per
-    rest = TL_REST_BYTES * n * (2 if (precision or case.simulation.get("precision")) == "f64" else 1)
-    if n <= ROWS_MAX_PARTICLES and (free_bytes is None or rows + rest <= ROWS_MEMORY_SHARE * free_bytes):
+    n, per, rows = _stored_pairs(case)
+    why = _rows_unfit(n, rows + TL_REST_BYTES * n * _value_bytes(case, precision), free_bytes)
+    if why is None:
         return want
-    why = (f"past the {ROWS_MAX_PARTICLES:.3g} particles its rows reach" if n > ROWS_MAX_PARTICLES else
-           f"{(rows + rest) / 1e9:.1f} GB with the rest of the model, more than the device's {free_bytes / 1e9:.1f} "
-           f"GB free")
-    warnings.warn(f"{case.path}: total_lagrangian.pairs = \"stored\" would hold about {n * per:.3g} reference pairs "
-                  f"for {n} particles ({rows / 1e9:.1f} GB), {why}: this case sweeps the reference cells instead "
-                  f"(pairs = \"grid\")")
+    warnings.warn(f"{case.path}: total_lagrangian.pairs = \"stored\" would hold about {n * per:.3g} reference "
+                  f"pairs for {n} particles ({rows / 1e9:.1f} GB), {why}: this case sweeps the reference cells "
+                  f"instead (pairs = \"grid\")")
     return "grid"
 
 

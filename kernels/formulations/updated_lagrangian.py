@@ -433,16 +433,23 @@ def make_updated_lagrangian_kernels(cfg, core):
         return G, N, shep, rsum, diff
 
     @wp.func(module=module)
-    def pack_stress(i: int, rho: wp.array(dtype=real), s: wp.array(dtype=vec6), p: wp.array(dtype=real),
-                    c: wp.array(dtype=real), f_av: wp.array(dtype=real), cols: wp.array2d(dtype=real)):
-        """Columns 6-11 and 13-15 of particle i (packed_gather = 2): sigma / rho^2 (symmetric, [m^5/(kg s^2)]),
-        rho [kg/m^3], c [m/s] and the Balsara factor, from the state's arrays, which the momentum pass reads of its
-        neighbours."""
+    def packed_stress(i: int, rho: wp.array(dtype=real), s: wp.array(dtype=vec6), p: wp.array(dtype=real),
+                      f_av: wp.array(dtype=real)):
+        """Particle i's rho [kg/m^3], sigma / rho^2 (symmetric, [m^5/(kg s^2)]) and Balsara factor, as the packed
+        gathers hold them, with the arithmetic of the unpacked momentum pass (the same bits)."""
         ri = rho[i]
         S = t.mat_to_sym((t.sym_to_mat(s[i]) - wp.identity(3, dtype=real) * p[i]) / (ri * ri))
         fa = real(0.0)
         if wp.static(av_switch):
             fa = f_av[i]
+        return ri, S, fa
+
+    @wp.func(module=module)
+    def pack_stress(i: int, rho: wp.array(dtype=real), s: wp.array(dtype=vec6), p: wp.array(dtype=real),
+                    c: wp.array(dtype=real), f_av: wp.array(dtype=real), cols: wp.array2d(dtype=real)):
+        """Columns 6-11 and 13-15 of particle i (packed_gather = 2): sigma / rho^2, rho, c [m/s] and the Balsara
+        factor (`packed_stress`), from the state's arrays, which the momentum pass reads of its neighbours."""
+        ri, S, fa = packed_stress(i, rho, s, p, f_av)
         for k in range(6):
             cols[6 + k, i] = S[k]
         cols[13, i] = ri
@@ -786,11 +793,7 @@ def make_updated_lagrangian_kernels(cfg, core):
             # x, v and m are in their columns already (pack_kinematics)
             pack_stress(i, rho, s, p, c, f_av, cols)
         else:
-            ri = rho[i]
-            S = t.mat_to_sym((t.sym_to_mat(s[i]) - wp.identity(3, dtype=real) * p[i]) / (ri * ri))
-            fa = real(0.0)
-            if wp.static(av_switch):
-                fa = f_av[i]
+            ri, S, fa = packed_stress(i, rho, s, p, f_av)
             xi = x[i]
             vi = v[i]
             rec[i] = rec16(xi[0], xi[1], xi[2], vi[0], vi[1], vi[2], S[0], S[1], S[2], S[3], S[4], S[5], m[i], ri, c[i],
