@@ -108,12 +108,14 @@ def make_core(cfg):
     `cfg` (a sph_warp.pipeline.Pipeline) attributes read here: module (name), dim (2|3), real
     (wp.float32|wp.float64), kernel (name), eos_kinds, plasticity, elasticity_kinds, gravity, walls, friction,
     constraints, energy_rates, needs_v_pred, has_total (a total-Lagrangian body: displacements integrated),
-    hourglass_energy, shifting (particle shifting of fluid particles in the drift, kernels/shifting.py).
+    hourglass_energy, shifting (particle shifting of fluid particles in the drift, kernels/shifting.py),
+    neighbour_list (the pair passes take their particles in the Verlet list's cell order, `particle_at`).
     """
     module = forward_module(cfg.module)
     real = cfg.real
     dim = cfg.dim
     vec3 = wp.types.vector(3, dtype=real)
+    use_list = bool(cfg.neighbour_list)
     t = make_tensor_funcs(real, module)
     vec6, mat33 = t.vec6, t.mat33
     W, dWdr = make_smoothing(cfg.kernel, dim, real, module)
@@ -158,6 +160,15 @@ def make_core(cfg):
         slot = wp.atomic_add(istate, ISTATE.TRIP_COUNT, 1)
         if slot < MAX_TRIP_IDS:
             trip_ids[slot] = i
+
+    @wp.func(module=module)
+    def particle_at(grid: wp.uint64, order: wp.array(dtype=wp.int32), t: int) -> int:
+        """The particle of thread t of a pair pass: the hash grid's t-th in cell order, or, where the Verlet list
+        serves the pairs (the grid is then not built), the t-th in the order of the list's cells at its last
+        build (`order`)."""
+        if wp.static(use_list):
+            return order[t]
+        return wp.hash_grid_point_id(grid, t)
 
     gravity = bool(cfg.gravity)
     walls = bool(cfg.walls)
@@ -529,6 +540,7 @@ def make_core(cfg):
         balsara=balsara,
         monaghan=monaghan,
         report=report,
+        particle_at=particle_at,
         begin_step=begin_step,
         reduce_time_step=reduce_time_step,
         finalize_step=finalize_step,

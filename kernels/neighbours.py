@@ -1,7 +1,9 @@
-"""Neighbour lists from a `wp.HashGrid`, and SPH interpolation of particle fields to arbitrary points.
+"""Neighbour lists from a `wp.HashGrid`, the solver's Verlet list (with a cell list of its own), and SPH
+interpolation of particle fields to arbitrary points.
 
-The solver queries the hash grid on the fly inside its kernels; these kernels materialise neighbour lists
-(compressed rows) for the derivative operators, the renderer and the tests. A query returns candidates:
+The solver queries the hash grid on the fly inside its kernels, or reads the Verlet list's rows; the first
+kernels here materialise neighbour lists (compressed rows) for the derivative operators, the renderer and the
+tests. A query returns candidates:
 the distance is always re-checked. This file imports nothing but Warp and the standard library.
 """
 
@@ -11,7 +13,9 @@ import warp as wp
 
 from .smoothing import SUPPORT_FACTOR, make_smoothing
 
-__all__ = ["make_neighbour_kernels", "make_verlet_kernels", "make_interpolation_kernels"]
+__all__ = ["make_neighbour_kernels", "make_verlet_kernels", "make_interpolation_kernels", "SCAN_TILE"]
+
+SCAN_TILE = 1024  # values a block of the cell list's prefix sum takes (kernels `scan_tiles`, `scan_add`)
 
 
 def make_neighbour_kernels(real, module):
@@ -69,8 +73,16 @@ def make_verlet_kernels(cfg, core):
     2D array's byte offsets in 64 bits, so the rows may hold more than 2^31 pairs in all (a 5e7-particle model
     holds about 4.5e9); a 1D array's int32 index would not reach them.
 
+    A build first bins the particles in cells of its own (cells_zero, cells_count, scan_tiles, scan_add,
+    cells_scatter, cells_order): the cells, hashing and order of the solver's `wp.HashGrid` (ids ascending within
+    a cell, as its stable radix sort leaves them), made by kernels alone, so that a scene whose pairs all come
+    from the list builds no hash grid, and a step without a build launches none of it (the host puts a build in
+    a conditional node of the step's graph, sph_warp/neighbours.py). The pair passes take their particles in the
+    order of these cells at the last build (core `particle_at`).
+
     One step launches, all gated on the step's cond[0] and on a flag:
       verlet_check   flag[0] = 1 if some |x_i - x_b_i|^2 > half_skin2 [m^2] (x_b: positions at the last build)
+      (the cells)    gate flag[0]: the particles binned at x
       verlet_fill    gate flag[0]: the pairs of i within R_list = (1 + skin) 2h [m] in the grid's query order,
                      x_b = x; a particle with more than w sets flag[2] = 1 (the list is full)
       verlet_done    gate flag[0]: a build that fitted clears flag[0] and counts itself in flag[1]
@@ -128,36 +140,166 @@ def make_verlet_kernels(cfg, core):
         if cond[0] != 0 and istate[ISTATE.STEP] % every == 0:
             flag[0] = 1
 
+    # ---- the list's own cell list (`make_verlet_kernels` doc): Warp's HashGrid cells and order, built by kernels
+    @wp.func(module=module)
+    def cell_coord(v: real) -> int:
+        """floor(v) as an int (a coordinate in cells); 0 for a value past +-2e9 cells or NaN (a blown-up run,
+        which the watchdog stops)."""
+        f = wp.floor(v)
+        if f >= real(-2.0e9) and f <= real(2.0e9):
+            return int(f)
+        return 0
+
+    @wp.func(module=module)
+    def wrap(c: int, d: int) -> int:
+        r = c % d
+        if r < 0:
+            r += d
+        return r
+
+    @wp.func(module=module)
+    def cell_index(dims: wp.vec3i, cx: int, cy: int, cz: int) -> int:
+        """The cell of coordinates (cx, cy, cz) on the periodic grid of dims cells (HashGrid's hashing)."""
+        return wrap(cz, dims[2]) * (dims[0] * dims[1]) + wrap(cy, dims[1]) * dims[0] + wrap(cx, dims[0])
+
+    @wp.func(module=module)
+    def point_cell(xi: vec3, inv: real, dims: wp.vec3i) -> int:
+        return cell_index(dims, cell_coord(xi[0] * inv), cell_coord(xi[1] * inv), cell_coord(xi[2] * inv))
+
+    @wp.func(module=module)
+    def last_cell(s: int, e: int, d: int) -> int:
+        """The last cell a query sweeps along an axis of d cells: no more than d of them (each cell once)."""
+        if e - s >= d:
+            return s + d - 1
+        return e
+
+    @wp.func(module=module)
+    def gated(cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), gate: int) -> bool:
+        return cond[0] == 0 or flag[gate] == 0
+
     @wp.kernel(module=module)
-    def verlet_count(grid: wp.uint64, x: wp.array(dtype=vec3), R: real, is_total: wp.array(dtype=wp.int32),
+    def cells_zero(start: wp.array(dtype=wp.int32), gate: int, cond: wp.array(dtype=wp.int32),
+                   flag: wp.array(dtype=wp.int32)):
+        c = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        start[c] = 0
+
+    @wp.kernel(module=module)
+    def cells_count(x: wp.array(dtype=vec3), inv: real, dims: wp.vec3i, gate: int, cond: wp.array(dtype=wp.int32),
+                    flag: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        wp.atomic_add(start, point_cell(x[i], inv, dims), 1)
+
+    @wp.kernel(module=module)
+    def scan_tiles(a: wp.array(dtype=wp.int32), gate: int, cond: wp.array(dtype=wp.int32),
+                   flag: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32)):
+        """Inclusive prefix sums of a within tiles of SCAN_TILE values, in place; sums[b] = tile b's total."""
+        b = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        t = wp.tile_load(a, shape=SCAN_TILE, offset=b * SCAN_TILE)
+        s = wp.tile_scan_inclusive(t)
+        wp.tile_store(a, s, offset=b * SCAN_TILE)
+        sums[b] = s[SCAN_TILE - 1]
+
+    @wp.kernel(module=module)
+    def scan_add(a: wp.array(dtype=wp.int32), gate: int, cond: wp.array(dtype=wp.int32),
+                 flag: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32)):
+        """a[i] += the totals of the tiles before i's (sums scanned inclusive): a's prefix sums over all tiles."""
+        i = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        b = i // SCAN_TILE
+        if b > 0:
+            a[i] = a[i] + sums[b - 1]
+
+    @wp.kernel(module=module)
+    def cells_scatter(x: wp.array(dtype=vec3), inv: real, dims: wp.vec3i, gate: int,
+                      cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
+                      ids: wp.array(dtype=wp.int32)):
+        """start[c] holds the end of cell c's range (the scan); each particle takes a slot below it, so that
+        start[c] ends as the range's first slot."""
+        i = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        ids[wp.atomic_sub(start, point_cell(x[i], inv, dims), 1) - 1] = i
+
+    @wp.kernel(module=module)
+    def cells_order(gate: int, cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32),
+                    start: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32)):
+        """The ids of cell c in ascending order (insertion sort: a cell holds some tens), as a stable sort by cell
+        leaves them: the order of the atomics does not reach the list."""
+        c = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        b = start[c]
+        e = start[c + 1]
+        for k in range(b + 1, e):
+            v = ids[k]
+            m = k - 1
+            while m >= b:
+                if ids[m] <= v:
+                    break
+                ids[m + 1] = ids[m]
+                m -= 1
+            ids[m + 1] = v
+
+    @wp.kernel(module=module)
+    def verlet_count(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
+                     ids: wp.array(dtype=wp.int32), is_total: wp.array(dtype=wp.int32),
                      group: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
         t = wp.tid()
-        i = wp.hash_grid_point_id(grid, t)
+        i = ids[t]
         n = int(0)
         if centre(is_total, i):
             xi = x[i]
-            for j in wp.hash_grid_query(grid, xi, R):
-                if listed(x, xi, R, is_total, group, i, j):
-                    n += 1
+            xs = cell_coord((xi[0] - R) * inv)
+            ys = cell_coord((xi[1] - R) * inv)
+            zs = cell_coord((xi[2] - R) * inv)
+            xe = last_cell(xs, cell_coord((xi[0] + R) * inv), dims[0])
+            ye = last_cell(ys, cell_coord((xi[1] + R) * inv), dims[1])
+            ze = last_cell(zs, cell_coord((xi[2] + R) * inv), dims[2])
+            for cz in range(zs, ze + 1):
+                for cy in range(ys, ye + 1):
+                    for cx in range(xs, xe + 1):
+                        c = cell_index(dims, cx, cy, cz)
+                        for s in range(start[c], start[c + 1]):
+                            if listed(x, xi, R, is_total, group, i, ids[s]):
+                                n += 1
         counts[i] = n
 
     @wp.kernel(module=module)
-    def verlet_fill(grid: wp.uint64, x: wp.array(dtype=vec3), R: real, is_total: wp.array(dtype=wp.int32),
+    def verlet_fill(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
+                    ids: wp.array(dtype=wp.int32), is_total: wp.array(dtype=wp.int32),
                     group: wp.array(dtype=wp.int32), width: int, gate: int, cond: wp.array(dtype=wp.int32),
                     flag: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
                     x_b: wp.array(dtype=vec3), istate: wp.array(dtype=wp.int32), trip_ids: wp.array(dtype=wp.int32)):
         t = wp.tid()
-        if cond[0] == 0 or flag[gate] == 0:
+        if gated(cond, flag, gate):
             return
-        i = wp.hash_grid_point_id(grid, t)
+        i = ids[t]
         xi = x[i]
         k = int(0)
         if centre(is_total, i):
-            for j in wp.hash_grid_query(grid, xi, R):
-                if listed(x, xi, R, is_total, group, i, j):
-                    if k < width:
-                        nbr[k, i] = j
-                    k += 1
+            xs = cell_coord((xi[0] - R) * inv)
+            ys = cell_coord((xi[1] - R) * inv)
+            zs = cell_coord((xi[2] - R) * inv)
+            xe = last_cell(xs, cell_coord((xi[0] + R) * inv), dims[0])
+            ye = last_cell(ys, cell_coord((xi[1] + R) * inv), dims[1])
+            ze = last_cell(zs, cell_coord((xi[2] + R) * inv), dims[2])
+            for cz in range(zs, ze + 1):
+                for cy in range(ys, ye + 1):
+                    for cx in range(xs, xe + 1):
+                        c = cell_index(dims, cx, cy, cz)
+                        for s in range(start[c], start[c + 1]):
+                            j = ids[s]
+                            if listed(x, xi, R, is_total, group, i, j):
+                                if k < width:
+                                    nbr[k, i] = j
+                                k += 1
         if k > width:
             if gate == 0:
                 flag[2] = 1  # full: this step lists the pairs within the support radius alone
@@ -186,6 +328,12 @@ def make_verlet_kernels(cfg, core):
         verlet_count=verlet_count,
         verlet_fill=verlet_fill,
         verlet_done=verlet_done,
+        cells_zero=cells_zero,
+        cells_count=cells_count,
+        scan_tiles=scan_tiles,
+        scan_add=scan_add,
+        cells_scatter=cells_scatter,
+        cells_order=cells_order,
     )
 
 

@@ -37,6 +37,7 @@ def make_shifting_kernels(cfg, core):
     real = core.real
     vec3 = core.vec3
     W, dWdr = core.W, core.dWdr
+    particle_at = core.particle_at
     mixed = bool(cfg.mixed)
     separate = bool(cfg.contact)
     use_list = bool(cfg.neighbour_list)
@@ -75,6 +76,7 @@ def make_shifting_kernels(cfg, core):
     @wp.kernel(module=module)
     def shift_gradient(
         grid: wp.uint64,
+        order: wp.array(dtype=wp.int32),
         nbr_cnt: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
@@ -94,7 +96,7 @@ def make_shifting_kernels(cfg, core):
         the integration moves the particle by -A h |v_i| dt shift[i]. Other particles keep shift = 0."""
         if cond[0] == 0:
             return
-        i = wp.hash_grid_point_id(grid, wp.tid())
+        i = particle_at(grid, order, wp.tid())
         if fluid[i] == 0:
             return
         gi = int(0)

@@ -112,7 +112,7 @@ def load_baseline(path):
 def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubic_spline", count_neighbours=True,
                 split_stress=False, grid_cell=1.0, formulation="updated_lagrangian", profile=False, baseline=None,
                 frame_every=100, particle_order="input", tl_pairs="stored", tl_sweep=2, neighbours="list", skin=0.1,
-                max_registers=0, rebuild_every=0, packed=None, block_dim=0, prefetch=None):
+                max_registers=0, rebuild_every=0, packed=None, block_dim=0, prefetch=None, list_branch=True):
     """Time `steps` solver steps on an n1^3 lattice; returns a dict of N, ms/step, particle-steps/s.
 
     split_stress: constitutive update in its own pass; grid_cell: hash-grid cell over the support radius;
@@ -130,7 +130,8 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     arrays; None: the default); block_dim: threads a block of the updated-Lagrangian pair passes (0: 256);
     prefetch: pipeline.prefetch_pairs (the pair loops of the list and of the total-Lagrangian stored pairs load
     the next pair's index, 1, or index and position, 2, before the current pair is computed; 0 as each iteration
-    comes; None: the default)."""
+    comes; None: the default); list_branch: the list's builds in a conditional node of the step's graph (True,
+    the solver's default) or launched in every step and gated in their kernels (False)."""
     import dataclasses
 
     from .pipeline import Pipeline
@@ -151,6 +152,7 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         sim.solver = Solver(sim.model, sim.state, sim.pipeline, settings)
     if sim.solver.verlet is not None:
         sim.solver.verlet.force_every = int(rebuild_every)
+        sim.solver.verlet.conditional = bool(list_branch)
     st = sim.state
     x = st.x.numpy()
     v = np.zeros_like(x)
@@ -174,6 +176,7 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
            "block_dim": sim.pipeline.block_dim, "prefetch_pairs": sim.pipeline.prefetch_pairs}
     if s.verlet is not None:
         out["skin"] = skin
+        out["list_branch"] = s.verlet.conditional  # (False also where the graph could not branch)
         out["list_builds"] = s.verlet.builds - builds0
         out["list_pairs_per_particle"] = s.verlet.pairs / sim.model.n
     if s.total is not None:
@@ -274,7 +277,8 @@ def _table(rows, frame_every=100):
             r["formulation"] + ("" if (not r["split_stress"] and r["grid_cell"] == 1.0) else
                                 f" (split {r['split_stress']}, cell {r['grid_cell']})")
             + (" (cells)" if r.get("particle_order") == "cells" else "")
-            + (f" (list, skin {r['skin']:g}, {r['list_builds']} builds in {r['steps']} steps)"
+            + (f" (list, skin {r['skin']:g}, {r['list_builds']} builds in {r['steps']} steps"
+               + ("" if r.get("list_branch", True) else ", builds gated in their kernels") + ")"
                if r.get("neighbours") == "list" else "")
             + (f" (at most {r['max_registers']} registers)" if r.get("max_registers") else "")
             + ({0: " (neighbour values from the arrays)", 1: " (packed records)"}.get(r.get("packed_gather"), "")
@@ -352,6 +356,11 @@ def main(args):
     skins = [float(x) for x in str(getattr(args, "skin", "0.1")).split(",")]
     caps = [int(x) for x in str(getattr(args, "max_registers", "0")).split(",")]
     rebuilds = [int(x) for x in str(getattr(args, "rebuild_every", "0")).split(",")]
+    branches = [int(x) for x in str(getattr(args, "list_branch", "1")).split(",")]
+    if any(k not in (0, 1) for k in branches):
+        from .errors import InputError
+
+        raise InputError("--list-branch", f"unknown {branches!r}; choose from 1 (a conditional node), 0 (gated kernels)")
     packs = [int(x) for x in str(getattr(args, "packed", "2")).split(",")]
     if any(k not in (0, 1, 2) for k in packs):
         from .errors import InputError
@@ -371,10 +380,10 @@ def main(args):
     knobs = [(c, pk, bd, pf) for c in caps for pk in packs for bd in blocks for pf in prefetches]
     for n1 in args.sizes:
         for form in forms:
-            pair_src = [(nb, sk, k) for nb in lists for sk in (skins if nb == "list" else [0.1])
-                        for k in (rebuilds if nb == "list" else [0])] \
-                if form != "total_lagrangian" else [("grid", 0.1, 0)]
-            for order, src, (nbs, skin, every), (cap, pk, bd, pf) in [(o, p, q, c) for o in orders
+            pair_src = [(nb, sk, k, br) for nb in lists for sk in (skins if nb == "list" else [0.1])
+                        for k in (rebuilds if nb == "list" else [0]) for br in (branches if nb == "list" else [1])] \
+                if form != "total_lagrangian" else [("grid", 0.1, 0, 1)]
+            for order, src, (nbs, skin, every, branch), (cap, pk, bd, pf) in [(o, p, q, c) for o in orders
                                                  for p in (sources if form == "total_lagrangian" else ["stored"])
                                                  for q in pair_src for c in knobs
                                                  if (form != "total_lagrangian" or c[1:3] == knobs[0][1:3])
@@ -393,7 +402,8 @@ def main(args):
                                     baseline=baseline if with_base else None,
                                     frame_every=getattr(args, "frame_every", 100), particle_order=order,
                                     tl_pairs=src, tl_sweep=sweep, neighbours=nbs, skin=skin, max_registers=cap,
-                                    rebuild_every=every, packed=pk, block_dim=bd, prefetch=pf)
+                                    rebuild_every=every, packed=pk, block_dim=bd, prefetch=pf,
+                                    list_branch=bool(branch))
                     if "naive_ms_per_step" in r:
                         naive[n1] = r["naive_ms_per_step"]
                     elif n1 in naive and not split and form != "fluid":  # this process's naive run
@@ -407,7 +417,7 @@ def main(args):
                           f"split_stress={split} grid_cell={cell} particle_order={order}"
                           + (f" tl_pairs={src} tl_sweep={sweep}" if form == "total_lagrangian" else "")
                           + (f" neighbours=list skin={skin} builds={r['list_builds']} list_pairs="
-                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every}"
+                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={branch}"
                              if r["neighbours"] == "list" else "")
                           + (f" max_registers={cap} packed={int(r['packed_gather'])} block_dim={bd} prefetch={pf}"
                              if form != "total_lagrangian" else f" max_registers={cap} prefetch={pf}"), flush=True)

@@ -92,6 +92,10 @@ def _parser():
                    help="the list passes (updated-Lagrangian, fluid) and the total-Lagrangian stored pairs load the "
                         "next pair's index (1, default), or its index and position (2), before computing the current "
                         "pair; 0 as each pair comes; comma-separated for several")
+    b.add_argument("--list-branch", default="1", metavar="B[,B]",
+                   help="the neighbour list's builds in a conditional node of the step's CUDA graph (1, default: a "
+                        "step without a build launches none of them) or launched in every step and gated in their "
+                        "kernels (0); comma-separated for both")
     b.add_argument("--frame-every", type=int, default=100, metavar="K",
                    help="steps between the frame copies whose slowdown is measured (default 100)")
 

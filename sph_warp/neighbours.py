@@ -1,7 +1,7 @@
 """Neighbour search on the host side: a `wp.HashGrid` sized to the points, and neighbour lists.
 
 The solver queries its grid inside the kernels, or (simulation.neighbours = "list") keeps a Verlet list on the
-device (`VerletList`); the rest of this module serves the derivative operators, the renderer and the tests,
+device (`VerletList`, which bins the particles itself in its builds, `CellList`); the rest of this module serves the derivative operators, the renderer and the tests,
 which need explicit lists.
 """
 
@@ -10,12 +10,12 @@ import math
 import numpy as np
 import warp as wp
 
-from .kernels.neighbours import make_interpolation_kernels, make_neighbour_kernels
+from .kernels.neighbours import SCAN_TILE, make_interpolation_kernels, make_neighbour_kernels
 from .kernels import forward_module
 from .devices import resolve_device
 from .kernels.smoothing import SUPPORT_FACTOR
 
-__all__ = ["grid_for_points", "NeighbourList", "VerletList", "neighbour_counts", "neighbour_list", "interpolate"]
+__all__ = ["grid_for_points", "NeighbourList", "CellList", "VerletList", "neighbour_counts", "neighbour_list", "interpolate"]
 
 _CACHE = {}
 
@@ -141,10 +141,70 @@ def rows_fit(device, n, width, held=0):
     return free is None or 4 * width * n <= ROWS_MEMORY_SHARE * (free + held)
 
 
+class CellList:
+    """The Verlet list's particles binned by cell (kernels/neighbours.py `make_verlet_kernels`): cells of width
+    `cell` [m] on the solver's periodic grid of `dims` cells, hashed as Warp's HashGrid hashes them; `ids` holds
+    the particle ids by cell (ascending within a cell, as HashGrid's stable sort leaves them), cell c's from
+    start[c] to start[c + 1]. So a list filled from it lists the grid's pairs in the grid's order.
+
+    Built by kernels alone (zero, count, prefix sum in tiles, scatter, order within a cell): no sort and no
+    allocation, so that a build can sit in a conditional node of the step's CUDA graph, which HashGrid's radix
+    sort cannot; every launch is also gated on the device (cond[0], flag[gate]) like the list's own."""
+
+    BLOCK = 256  # threads of a scan block
+
+    def __init__(self, solver):
+        self.solver = solver
+        self.k = solver.kernels.verlet
+        self.n = solver.model.n
+        npr = np.float32 if solver.real is wp.float32 else np.float64
+        self.inv = solver.real(float(npr(1.0) / npr(solver.cell)))  # 1 / cell [1/m], rounded as HashGrid rounds it
+        with wp.ScopedDevice(solver.device):
+            self.ids = wp.zeros(max(self.n, 1), dtype=wp.int32)
+            self.ones = wp.ones(3, dtype=wp.int32)  # cond and flag of a build that is not gated
+        self.resize(solver.grid_dims)
+
+    def resize(self, dims):
+        """Cells of a grid of dims = (nx, ny, nz) cells; the scan's levels: the tiles' totals, then theirs."""
+        self.dims = wp.vec3i(*[int(d) for d in dims])
+        cells = int(dims[0]) * int(dims[1]) * int(dims[2])
+        self.cells = cells
+        with wp.ScopedDevice(self.solver.device):
+            self.start = wp.zeros(cells + 1, dtype=wp.int32)
+            self.levels = [self.start]
+            while self.levels[-1].shape[0] > SCAN_TILE:
+                self.levels.append(wp.zeros((self.levels[-1].shape[0] + SCAN_TILE - 1) // SCAN_TILE,
+                                            dtype=wp.int32))
+            self._total = wp.zeros(1, dtype=wp.int32)  # the last level's total (not read)
+
+    def build(self, x, cond=None, flag=None, gate=0):
+        """Bin the positions x [m] (gated on cond[0] and flag[gate]; without them, always)."""
+        k, dev, n = self.k, self.solver.device, self.n
+        cond = self.ones if cond is None else cond
+        flag = self.ones if flag is None else flag
+        g = [int(gate), cond, flag]
+        wp.launch(k.cells_zero, dim=self.cells + 1, inputs=[self.start, *g], device=dev)
+        wp.launch(k.cells_count, dim=n, inputs=[x, self.inv, self.dims, *g], outputs=[self.start], device=dev)
+        for lv, a in enumerate(self.levels):
+            sums = self.levels[lv + 1] if lv + 1 < len(self.levels) else self._total
+            wp.launch_tiled(k.scan_tiles, dim=[(a.shape[0] + SCAN_TILE - 1) // SCAN_TILE], inputs=[a, *g],
+                            outputs=[sums], block_dim=self.BLOCK, device=dev)
+        for lv in range(len(self.levels) - 2, -1, -1):
+            a = self.levels[lv]
+            wp.launch(k.scan_add, dim=a.shape[0], inputs=[a, *g, self.levels[lv + 1]], device=dev)
+        wp.launch(k.cells_scatter, dim=n, inputs=[x, self.inv, self.dims, *g], outputs=[self.start, self.ids],
+                  device=dev)
+        wp.launch(k.cells_order, dim=self.cells, inputs=[*g, self.start, self.ids], device=dev)
+
+    def args(self):
+        """The fill's and the count's arguments: 1 / cell [1/m], dims, start, ids."""
+        return [self.inv, self.dims, self.start, self.ids]
+
+
 class VerletList:
     """The solver's Verlet list (kernels/neighbours.py `make_verlet_kernels`): the pairs of the updated-Lagrangian
     sums within R_list = (1 + skin) 2h [m], in rows of `width` pairs a particle stored by column (`counts` [n],
-    `nbr` [width, n]), rebuilt on the device from the solver's hash grid in a step where some particle has moved
+    `nbr` [width, n]), rebuilt on the device (`CellList`, then the fill) in a step where some particle has moved
     more than skin x 2h / 2 since the last build; the force passes keep the pairs within 2h. Its width starts at
     1.25 x the widest row of the first count plus 8; a step that finds a row full lists the pairs within 2h alone
     (exact for that step) and asks the host (REQUEST.NEIGHBOUR_LIST), which widens it before the next (`grow`);
@@ -173,6 +233,11 @@ class VerletList:
         self.width = 0
         self.grown = 0  # times the host widened the list after a step found it full
         self.force_every = 0  # > 0: also a build every that many steps (the bench's rebuild rate)
+        self.cells = CellList(solver)
+        # a build's launches in a conditional node of the step's graph (wp.capture_if on flag[0]): a step that does
+        # not rebuild launches none of them; False (also where the device's graphs cannot branch): every step
+        # launches them and they return at once
+        self.conditional = True
 
     @property
     def builds(self):
@@ -228,14 +293,14 @@ class VerletList:
         them, so the next step rebuilds the list before its passes read it."""
         sv = self.solver
         m = sv.model
+        self.cells.build(sv.state.x)
         wp.launch(self.k.verlet_count, dim=self.n,
-                  inputs=[sv.grid.id, sv.state.x, self._real(self.radius), m.is_total, m.group],
+                  inputs=[sv.state.x, self._real(self.radius), *self.cells.args(), m.is_total, m.group],
                   outputs=[self.counts], device=sv.device)
         self.invalidate()
 
     def allocate(self):
-        """Count the pairs at the current positions (the solver's grid built on them) and size the list; a build
-        follows in the next step."""
+        """Count the pairs at the current positions and size the list; a build follows in the next step."""
         self._count()
         self._allocate(self.widest)
 
@@ -248,17 +313,21 @@ class VerletList:
         wp.launch(self.k.verlet_check, dim=self.n,
                   inputs=[sv.state.x, self.x_b, self._real(self.half_skin2), sv.model.is_total, sv.cond, self.flag],
                   device=sv.device)
-        self._build(sv.state.x)
+        if self.conditional:
+            wp.capture_if(self.flag, on_true=self._build, x=sv.state.x)
+        else:
+            self._build(sv.state.x)
 
     def _build(self, x):
-        """Fill and close a build at positions x where flag[0] asks for one (the grid built on x), and the build
-        at 2h alone where a row was full."""
+        """Bin, fill and close a build at positions x where flag[0] asks for one, and the build at 2h alone
+        where a row was full."""
         sv = self.solver
         m = sv.model
+        self.cells.build(x, sv.cond, self.flag, 0)
         for gate, radius in ((0, self.radius), (2, self.support)):
             wp.launch(self.k.verlet_fill, dim=self.n,
-                      inputs=[sv.grid.id, x, self._real(radius), m.is_total, m.group, self.width, gate, sv.cond,
-                              self.flag],
+                      inputs=[x, self._real(radius), *self.cells.args(), m.is_total, m.group, self.width, gate,
+                              sv.cond, self.flag],
                       outputs=[self.nbr, self.counts, self.x_b, sv.istate, sv.trip_ids], device=sv.device)
             wp.launch(self.k.verlet_done, dim=1, inputs=[gate, sv.cond, self.flag], outputs=[sv.istate],
                       device=sv.device)
@@ -305,3 +374,4 @@ class VerletList:
         self.counts.assign(arrays["counts"])
         self.x_b.assign(arrays["x_b"])
         self.flag.assign(arrays["flag"])
+        self.cells.build(self.solver.state.x)  # the passes' particle order (any order gives the same sums)

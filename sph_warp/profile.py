@@ -88,7 +88,8 @@ def _timed_grid(solver, times):
         t0 = time.perf_counter()
         build()
         wp.synchronize_device(solver.device)
-        times["grid build"] = times.get("grid build", 0.0) + time.perf_counter() - t0
+        if solver.needs_grid:  # (a scene whose pairs all come from the Verlet list builds no grid)
+            times["grid build"] = times.get("grid build", 0.0) + time.perf_counter() - t0
 
     solver._build_grid = timed
     try:

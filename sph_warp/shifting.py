@@ -42,7 +42,7 @@ class ParticleShifting:
         sv = self.solver
         m, st, r = sv.model, sv.state, sv.real
         wp.launch(self.k.shift_gradient, dim=m.n,
-                  inputs=[sv.grid.id, *sv.updated._pairs(), st.x, m.mass, st.rho, m.is_total, m.group, self.fluid,
+                  inputs=[sv.grid_id, *sv.updated._pairs(), st.x, m.mass, st.rho, m.is_total, m.group, self.fluid,
                           r(m.h), r(m.spacing), r(self.R), r(self.div_surface), sv.cond],
                   outputs=[self.shift], device=sv.device)
 

@@ -152,7 +152,10 @@ class Solver:
         self.shift = self.shifting.shift if self.shifting is not None else wp.zeros(1, dtype=self.k.vec3,
                                                                                      device=self.device)
         self.shift_ah = self.shifting.ah if self.shifting is not None else 0.0
+        # the hash grid serves the passes that query it in every step; the Verlet list bins the particles itself,
+        # in its builds only, on cells of the same size and count (grid_dims, grid_box)
         self.needs_grid = any(f.needs_grid for f in self.formulations) or self.contact is not None
+        self.needs_cells = self.needs_grid or pipeline.neighbour_list
         self.e_hg = self.total.e_hg if self.total is not None else self.dedt_visc[:1]
         # the arrays the core's integrate updates for total-Lagrangian bodies (a placeholder otherwise)
         self.u = self.total.u if self.total is not None else wp.zeros(1, dtype=wp.vec3d, device=self.device)
@@ -164,9 +167,9 @@ class Solver:
         self.use_graph = self.device.is_cuda if use_graph is None else (use_graph and self.device.is_cuda)
         self.graph = None
         self.graph_steps = 16
-        if self.needs_grid:
-            self._make_grid()
         self.verlet = None
+        if self.needs_cells:
+            self._make_grid()
         if pipeline.neighbour_list:
             from .neighbours import VerletList
             self.verlet = VerletList(self, settings.neighbour_skin)
@@ -212,16 +215,24 @@ class Solver:
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         if dims is None:
             dims = self.grid_dimensions(lo, hi)
-        self.grid = wp.HashGrid(*[int(d) for d in dims], device=self.device, dtype=self.real)
-        self.grid.reserve(self.model.n)
+        if self.needs_grid:
+            self.grid = wp.HashGrid(*[int(d) for d in dims], device=self.device, dtype=self.real)
+            self.grid.reserve(self.model.n)
         self.grid_dims = tuple(int(d) for d in dims)
         self.grid_box = (lo, hi)
+        if self.verlet is not None:
+            self.verlet.cells.resize(self.grid_dims)
         self.graph = None
+
+    @property
+    def grid_id(self):
+        """The hash grid's id for the kernels (0 where no pass queries it: they read the list's rows)."""
+        return self.grid.id if self.grid is not None else wp.uint64(0)
 
     def maintain(self):
         """Re-size the neighbour grid if the particles spread far beyond it (call between advances; the driver
         does it at output and energy times only, so that a run's trajectory never depends on wall-clock chunking)."""
-        if self.needs_grid and self._grid_needs_resize():
+        if self.needs_cells and self._grid_needs_resize():
             self._make_grid(self.particle_box())
             self._build_grid()
         if self.verlet is not None:
@@ -292,7 +303,6 @@ class Solver:
         for f in self.formulations:
             f.initialize()
         if self.verlet is not None:
-            self._build_grid()
             self.verlet.allocate()
         self._forces()
         self._initialized = True
@@ -364,9 +374,15 @@ class Solver:
                     if not self.cond.numpy()[1]:
                         return
             except Exception as e:
+                self.graph = None
+                if self.verlet is not None and self.verlet.conditional:
+                    # a graph that cannot branch (CUDA before 12.4): the list's builds gated in their kernels
+                    warnings.warn(f"sph_warp: a CUDA graph with the neighbour list's builds in a conditional node "
+                                  f"failed ({e}); every step now launches them, gated on the device")
+                    self.verlet.conditional = False
+                    return self._run_steps()
                 warnings.warn(f"sph_warp: CUDA graph stepping failed ({e}); stepping from the host instead")
                 self.use_graph = False
-                self.graph = None
         cond = self.cond.numpy() if self.device.is_cpu else None
         while True:
             self._step_body()
@@ -464,7 +480,7 @@ class Solver:
         out["solver/impulse_prev"] = self.impulse_prev.numpy()
         out["solver/wall_p"] = self.wall_p.numpy()
         out["solver/wall_v"] = self.wall_v.numpy()
-        if self.needs_grid:
+        if self.needs_cells:
             out["solver/grid_dims"] = np.asarray(self.grid_dims, dtype=np.int64)
             out["solver/grid_box"] = np.concatenate(self.grid_box)
         return out
@@ -480,8 +496,8 @@ class Solver:
             getattr(self.state, k).assign(arrays[f"state/{k}"])
         for k in self.SCRATCH:
             getattr(self, k).assign(arrays[f"solver/{k}"])
-        if self.needs_grid:  # (before the stages: a neighbour list without its arrays is built from it)
-            box = arrays["solver/grid_box"]
+        if self.needs_cells and "solver/grid_box" in arrays:  # (before the stages: a neighbour list without its
+            box = arrays["solver/grid_box"]                   # arrays is built on these cells)
             self._make_grid((box[:3], box[3:]), dims=arrays["solver/grid_dims"])
             self._build_grid()
         for f in self.stages_with_state():

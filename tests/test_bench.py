@@ -29,7 +29,9 @@ def test_bench_command_runs_and_reports_every_column(tmp_path, capsys):
         assert r["device_bytes_per_particle"] > r["floor_bytes_per_particle_step"] / 10.0
         assert np.isfinite(r["frame_slowdown"])
     assert "updated_lagrangian.momentum" in rows[0]["stages_ms"] and "grid build" in rows[0]["stages_ms"]
-    assert "verlet.verlet_fill" in rows[1]["stages_ms"]
+    # the list's scene builds no hash grid, and its steps without a list build launch only the check
+    assert "verlet.verlet_check" in rows[1]["stages_ms"] and "grid build" not in rows[1]["stages_ms"]
+    assert "verlet.verlet_fill" not in rows[1]["stages_ms"] and rows[1]["list_builds"] == 0
     assert "total_lagrangian.deformation" in rows[2]["stages_ms"]
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("total_lagrangian N=1728:")
 

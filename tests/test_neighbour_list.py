@@ -87,6 +87,25 @@ def test_list_with_a_skin_is_the_grid_run_to_round_off(skin, device):
     assert np.abs(ref["x"][:, 1].min()) < 1e-3  # the disc did reach the wall and flatten (plastic strain below)
 
 
+def test_builds_in_a_branch_or_gated_in_their_kernels_are_the_same_run(device):
+    """The list's builds sit in a conditional node of the step's graph (CUDA; on the CPU a branch taken on the
+    host), or are launched in every step and return at once where no build is due: the same run bit for bit,
+    with the same builds; and no hash grid is built for a scene whose pairs all come from the list."""
+    def run(conditional):
+        sim = Simulation(parse_case(disc("list", 0.1), "list.toml"), device=device)
+        sim.solver.verlet.conditional = conditional
+        sim.solver.advance(1.2e-5)
+        st = sim.solver.state
+        return sim, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+
+    a, ra = run(True)
+    b, rb = run(False)
+    assert a.solver.grid is None and a.solver.verlet.conditional
+    assert a.solver.verlet.builds == b.solver.verlet.builds > 2
+    for k in ra:
+        np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
+
+
 def _assert_complete(vl, device):
     """The list holds, for each particle, exactly the others within R_list of its positions at the last build."""
     x_b = vl.x_b.numpy()

@@ -26,6 +26,7 @@
 #                                    the hash-grid cell (which serves the builds) at 2h and h
 #   bash tools/lease_c.sh big        the same at 368^3 = 5.0e7 with the list (rows past 2^31 entries, since 2026-12-24)
 #   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
+#   bash tools/lease_c.sh cells      the list's own cells (no hash grid between builds) against old_grid/ (bf2f9f4)
 #   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's)
 set -u
 out=${OUT:-/tmp/out}; B=/opt/devwarp/bench/naive_solid_sph.py
@@ -86,6 +87,15 @@ for part in "$@"; do
     ul) bb ul ${T_UL:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 --grid-cell 1,0.5 ;;
     big) bb big ${T_BIG:-300} --baseline $B --sizes ${BIG_N:-368} --steps 10 --formulation updated_lagrangian --rebuild-every 0,5 ;;
     tlbytes) OUT=$out/ncu_tl NCU_FORMS=total_lagrangian NCU_KERNELS='.' NCU_SKIP=20 NCU_COUNT=12 TAIL=60 bash tools/device_session.sh ncu ;;
+    cells)
+      # the list binning its particles itself in its builds (no hash grid in steps without one), against the tree
+      # before (old_grid/: mkdir old_grid && git archive bf2f9f4 sph_warp kernels | tar -x -C old_grid here, not
+      # committed), 1e6 and 8e6, no build and a build every 5 steps, the builds in a conditional node and gated
+      ( cd old_grid && PYTHONPATH=$PWD:/opt/devwarp T ${T_CELLS:-150} python3 -m sph_warp bench --device cuda:0 \
+          --particle-order cells --no-profile --sizes 100 200 --rebuild-every 0,5 --baseline $B \
+          --json $out/c_oldgrid.json > $out/c_oldgrid.txt 2>&1 ); grep "^|" $out/c_oldgrid.txt | cut -c1-170
+      bb cells ${T_CELLS:-150} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
+        --list-branch 1,0 ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
   esac
   echo "[$part: $(( $(date +%s) - s0 )) s]"

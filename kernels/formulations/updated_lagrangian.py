@@ -43,6 +43,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     vec3, vec6, mat33 = core.vec3, core.vec6, core.mat33
     t, mf, W, dWdr, report = core.t, core.mf, core.W, core.dWdr, core.report
     balsara, monaghan = core.balsara, core.monaghan
+    particle_at = core.particle_at
 
     summation = cfg.density == "summation"
     plasticity = bool(cfg.plasticity)
@@ -459,6 +460,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     @wp.kernel(module=module, cuda_max_registers=max_registers)
     def strain_rate(
         grid: wp.uint64,
+        order: wp.array(dtype=wp.int32),
         nbr_cnt: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
@@ -500,7 +502,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     ):
         if cond[0] == 0:
             return
-        i = wp.hash_grid_point_id(grid, wp.tid())
+        i = particle_at(grid, order, wp.tid())
         if not updated(is_total, i):
             return
         gi = int(0)
@@ -802,6 +804,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     @wp.kernel(module=module, cuda_max_registers=max_registers)
     def momentum(
         grid: wp.uint64,
+        order: wp.array(dtype=wp.int32),
         nbr_cnt: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
         x: wp.array(dtype=vec3),
@@ -837,7 +840,7 @@ def make_updated_lagrangian_kernels(cfg, core):
     ):
         if cond[0] == 0:
             return
-        i = wp.hash_grid_point_id(grid, wp.tid())
+        i = particle_at(grid, order, wp.tid())
         if not updated(is_total, i):
             return
         gi = int(0)

@@ -16,12 +16,12 @@ class UpdatedLagrangian:
     """
 
     NAME = "updated_lagrangian"
-    needs_grid = True
     SCRATCH = ("R_as", "corr_m", "corr_s")  # what a restart needs besides the state
 
     def __init__(self, solver):
         self.solver = solver
         p = solver.pipeline
+        self.needs_grid = not p.neighbour_list  # (with the list, the passes read its rows)
         self.k = solver.kernels.updated
         n = solver.model.n
         real = solver.real
@@ -46,10 +46,11 @@ class UpdatedLagrangian:
         pass
 
     def _pairs(self):
-        """The Verlet list's rows (pairs a particle, neighbours by column) when the scene keeps one, else
-        placeholders."""
+        """The Verlet list's particle order (its cells' at the last build), its rows (pairs a particle, neighbours
+        by column) when the scene keeps one, else placeholders."""
         vl = self.solver.verlet
-        return (vl.counts, vl.nbr) if vl is not None else (self._no_counts, self._no_rows)
+        return (vl.cells.ids, vl.counts, vl.nbr) if vl is not None else (self._no_counts, self._no_counts,
+                                                                           self._no_rows)
 
     def forces(self):
         """The strain-rate (and stress) pass, then the momentum pass, at the current positions."""
@@ -63,7 +64,7 @@ class UpdatedLagrangian:
         wp.launch(
             self.k.strain_rate,
             dim=m.n,
-            inputs=[sv.grid.id, *self._pairs(), st.x, st.v, m.mass, m.material_id, m.materials, r(m.h), sv.ctrl,
+            inputs=[sv.grid_id, *self._pairs(), st.x, st.v, m.mass, m.material_id, m.materials, r(m.h), sv.ctrl,
                     r(s.rho_ratio[0]),
                     r(s.rho_ratio[1]), self.rho_prev, m.is_total, m.group, r(s.dd_delta), sv.k.vec3(*m.gravity),
                     r(s.as_epsilon),
@@ -90,7 +91,7 @@ class UpdatedLagrangian:
         wp.launch(
             self.k.momentum,
             dim=m.n,
-            inputs=[sv.grid.id, *self._pairs(), st.x, st.v, m.mass, st.rho, st.s, st.p, st.c, r(m.h), r(s.alpha),
+            inputs=[sv.grid_id, *self._pairs(), st.x, st.v, m.mass, st.rho, st.s, st.p, st.c, r(m.h), r(s.alpha),
                     r(s.beta),
                     r(s.epsilon), r(s.cfl), r(s.force_cfl), self.R_as, r(s.spacing), r(s.as_exponent), self.corr_m,
                     self.corr_s, sv.v_pred, m.is_total, m.group, self.f_av, self.rec, self.cols],
