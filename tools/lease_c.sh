@@ -32,7 +32,7 @@ set -u
 out=${OUT:-/tmp/out}; B=/opt/devwarp/bench/naive_solid_sph.py
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 T() { local s=$1; shift; timeout -s INT "$s" "$@"; }
-bb() { n=$1; t=$2; shift 2; T $t python3 -m sph_warp bench --device cuda:0 --particle-order cells --no-profile --json $out/c_$n.json "$@" > $out/c_$n.txt 2>&1; grep "^|" $out/c_$n.txt | cut -c1-170; }
+bb() { n=$1; t=$2; shift 2; T $t python3 -m sph_warp bench --device cuda:0 --particle-order cells --no-profile --json $out/c_$n.json "$@" > $out/c_$n.txt 2>&1; grep "^|" $out/c_$n.txt | cut -c1-240; }
 for part in "$@"; do
   s0=$(date +%s)
   case $part in
