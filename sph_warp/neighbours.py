@@ -149,7 +149,9 @@ class CellList:
 
     Built by kernels alone (zero, count, prefix sum in tiles, scatter, order within a cell): no sort and no
     allocation, so that a build can sit in a conditional node of the step's CUDA graph, which HashGrid's radix
-    sort cannot; every launch is also gated on the device (cond[0], flag[gate]) like the list's own."""
+    sort cannot; every launch is also gated on the device (cond[0], flag[gate]) like the list's own. The order
+    within a cell is an insertion sort by one thread a cell: some tens of particles a cell cost nothing, but
+    thousands in one cell (a collapse onto a point) make a build slow where a radix sort would not be."""
 
     BLOCK = 256  # threads of a scan block
 
@@ -160,7 +162,7 @@ class CellList:
         npr = np.float32 if solver.real is wp.float32 else np.float64
         self.inv = solver.real(float(npr(1.0) / npr(solver.cell)))  # 1 / cell [1/m], rounded as HashGrid rounds it
         with wp.ScopedDevice(solver.device):
-            self.ids = wp.zeros(max(self.n, 1), dtype=wp.int32)
+            self.ids = wp.array(np.arange(max(self.n, 1), dtype=np.int32))  # (a valid order before any build)
             self.ones = wp.ones(3, dtype=wp.int32)  # cond and flag of a build that is not gated
         self.resize(solver.grid_dims)
 
@@ -235,9 +237,10 @@ class VerletList:
         self.force_every = 0  # > 0: also a build every that many steps (the bench's rebuild rate)
         self.cells = CellList(solver)
         # a build's launches in a conditional node of the step's graph (wp.capture_if on flag[0]): a step that does
-        # not rebuild launches none of them; False (also where the device's graphs cannot branch): every step
-        # launches them and they return at once
-        self.conditional = True
+        # not rebuild launches none of them; False (also where the device's graphs cannot branch, CUDA before
+        # 12.4): every step launches them and they return at once. Stepped from the host on a GPU (no graph), the
+        # launches are gated in their kernels all the same: a branch there would wait for the device every step
+        self.conditional = solver.device.is_cpu or wp.is_conditional_graph_supported()
 
     @property
     def builds(self):
@@ -313,7 +316,7 @@ class VerletList:
         wp.launch(self.k.verlet_check, dim=self.n,
                   inputs=[sv.state.x, self.x_b, self._real(self.half_skin2), sv.model.is_total, sv.cond, self.flag],
                   device=sv.device)
-        if self.conditional:
+        if self.conditional and (sv.device.is_cpu or sv.device.is_capturing):
             wp.capture_if(self.flag, on_true=self._build, x=sv.state.x)
         else:
             self._build(sv.state.x)
@@ -360,9 +363,9 @@ class VerletList:
                 "nbr": self.nbr.numpy()}
 
     def restore_arrays(self, arrays):
-        """Continue with the checkpointed list; a checkpoint without one (written before the list existed, or by
-        a run with neighbours = "grid") gets a list built at its current positions in the next step (the solver's
-        grid built on them)."""
+        """Continue with the checkpointed list (and the passes' particle order binned again at its build
+        positions); a checkpoint without one (written before the list existed, or by a run with neighbours =
+        "grid") gets a list built at its current positions in the next step."""
         if not all(k in arrays for k in self.CHECKPOINT):
             self.allocate()
             return
@@ -374,4 +377,4 @@ class VerletList:
         self.counts.assign(arrays["counts"])
         self.x_b.assign(arrays["x_b"])
         self.flag.assign(arrays["flag"])
-        self.cells.build(self.solver.state.x)  # the passes' particle order (any order gives the same sums)
+        self.cells.build(self.x_b)  # the passes' particle order, as the last build left it

@@ -42,27 +42,30 @@ def kernel_name(kernel):
 
 
 class LaunchLog:
-    """Context manager that records every `wp.launch` made inside it: (kernel key, dim, bytes of its array
-    arguments, seconds). With `timed`, each launch is synchronised before and after, so its seconds are its own."""
+    """Context manager that records every `wp.launch` and `wp.launch_tiled` made inside it: (kernel key, dim, bytes
+    of its array arguments, seconds). With `timed`, each launch is synchronised before and after, so its seconds
+    are its own."""
 
     def __init__(self, device, timed=False):
         self.device = wp.get_device(device)
         self.timed = timed
         self.records = []
-        self._launch = None
+        self._saved = None
 
-    def __enter__(self):
-        self._launch = wp.launch
+    def _logged(self, launch_fn):
         log = self
 
-        def launch(kernel, dim, inputs=(), outputs=(), *args, **kwargs):
+        def launch(kernel, dim=None, inputs=(), outputs=(), *args, **kwargs):
             arrays = {a.ptr: a for a in _arrays(list(inputs) + list(outputs)) if a.ptr is not None}
             nbytes = sum(int(a.capacity) for a in arrays.values())
             t0 = None
             if log.timed:
                 wp.synchronize_device(log.device)
                 t0 = time.perf_counter()
-            out = log._launch(kernel, dim, inputs, outputs, *args, **kwargs)
+            if args:  # (wp.launch's further positional arguments)
+                out = launch_fn(kernel, dim, inputs, outputs, *args, **kwargs)
+            else:  # (launch_tiled takes its dim by keyword only)
+                out = launch_fn(kernel, dim=dim, inputs=inputs, outputs=outputs, **kwargs)
             dt = 0.0
             if log.timed:
                 wp.synchronize_device(log.device)
@@ -70,11 +73,17 @@ class LaunchLog:
             log.records.append((kernel_name(kernel), dim, nbytes, dt))
             return out
 
-        wp.launch = launch
+        return launch
+
+    def __enter__(self):
+        # (launch_tiled launches through Warp's own launch, not wp.launch: each is logged once)
+        self._saved = (wp.launch, wp.launch_tiled)
+        wp.launch = self._logged(self._saved[0])
+        wp.launch_tiled = self._logged(self._saved[1])
         return self
 
     def __exit__(self, *exc):
-        wp.launch = self._launch
+        wp.launch, wp.launch_tiled = self._saved
         return False
 
 

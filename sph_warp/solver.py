@@ -376,9 +376,10 @@ class Solver:
             except Exception as e:
                 self.graph = None
                 if self.verlet is not None and self.verlet.conditional:
-                    # a graph that cannot branch (CUDA before 12.4): the list's builds gated in their kernels
+                    # (the device's graphs branch, as checked when the list was made: try once without the branch
+                    # before giving up the graph; the list's builds are gated in their kernels as well)
                     warnings.warn(f"sph_warp: a CUDA graph with the neighbour list's builds in a conditional node "
-                                  f"failed ({e}); every step now launches them, gated on the device")
+                                  f"failed ({e}); capturing it again with the builds gated in their kernels")
                     self.verlet.conditional = False
                     return self._run_steps()
                 warnings.warn(f"sph_warp: CUDA graph stepping failed ({e}); stepping from the host instead")

@@ -13,8 +13,8 @@ from sph_warp.simulation import Simulation
 
 def test_bench_command_runs_and_reports_every_column(tmp_path, capsys):
     """`sph-warp bench --device cpu --sizes 12` for both solid forms, the updated one with both pair sources:
-    every row has its step time, neighbours, stage times (each kernel and the grid build), traffic floor,
-    bandwidth, device bytes and frame-copy slowdown, and the table comes last."""
+    every row has its step time, neighbours, stage times (each kernel, and the grid build where the scene builds
+    a grid), traffic floor, bandwidth, device bytes and frame-copy slowdown, and the table comes last."""
     out = tmp_path / "bench.json"
     assert main(["bench", "--device", "cpu", "--sizes", "12", "--steps", "3", "--formulation", "both",
                  "--neighbours", "grid,list", "--frame-every", "3", "--json", str(out)]) == 0
@@ -34,6 +34,17 @@ def test_bench_command_runs_and_reports_every_column(tmp_path, capsys):
     assert "verlet.verlet_fill" not in rows[1]["stages_ms"] and rows[1]["list_builds"] == 0
     assert "total_lagrangian.deformation" in rows[2]["stages_ms"]
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("total_lagrangian N=1728:")
+
+
+def test_the_profile_of_a_list_build_times_each_of_its_kernels():
+    """A list built in every step (bench rebuild_every = 1): the stage times hold every kernel of the build, the
+    prefix sum's tiled launch included, and each took time."""
+    from sph_warp.bench import bench_solid
+
+    r = bench_solid(8, device="cpu", steps=2, warm=1, rebuild_every=1, profile=True, count_neighbours=False)
+    assert r["list_builds"] == 2
+    for k in ("cells_zero", "cells_count", "scan_tiles", "cells_scatter", "cells_order", "verlet_fill", "verlet_done"):
+        assert r["stages_ms"].get(f"verlet.{k}", 0.0) > 0.0, k
 
 
 def test_profiled_steps_are_ordinary_steps():

@@ -3,6 +3,7 @@ candidates, the pairs it stores, and what happens when it fills up."""
 
 import numpy as np
 import pytest
+import warp as wp
 
 from sph_warp.case import parse_case
 from sph_warp.simulation import Simulation
@@ -104,6 +105,28 @@ def test_builds_in_a_branch_or_gated_in_their_kernels_are_the_same_run(device):
     assert a.solver.verlet.builds == b.solver.verlet.builds > 2
     for k in ra:
         np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
+
+
+@pytest.mark.parametrize("dims", [(7, 5, 3), (40, 30, 1), (130, 90, 100)], ids=["wrapped", "2d", "three_levels"])
+def test_the_list_cells_are_a_stable_sort_by_cell(dims, device):
+    """The list's own cells: ids sorted by HashGrid's periodic cell of each point (ascending within a cell) and
+    start[c] the first of cell c, for points that wrap around a small grid (negative coordinates too), a 2D
+    grid, and 1.17e6 cells (a prefix sum over three levels of tiles)."""
+    sim = Simulation(parse_case(disc("list", 0.1), "list.toml"), device=device)
+    cells = sim.solver.verlet.cells
+    n, cell = cells.n, sim.solver.cell
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-2.0, 3.0, (n, 3)) * np.array(dims) * cell
+    if dims[2] == 1:
+        x[:, 2] = 0.0
+    cells.resize(dims)
+    cells.build(wp.array(x, dtype=sim.solver.k.vec3, device=device))
+    c = np.floor(x * float(cells.inv)).astype(np.int64) % np.array(dims)
+    key = (c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0]
+    ids = np.argsort(key, kind="stable")
+    np.testing.assert_array_equal(cells.ids.numpy()[:n], ids)
+    start = np.searchsorted(key[ids], np.arange(np.prod(dims) + 1))
+    np.testing.assert_array_equal(cells.start.numpy(), start)
 
 
 def _assert_complete(vl, device):
