@@ -57,6 +57,12 @@
 #   grid pairs by itself) and with the updated-Lagrangian grid on an H100 (HEAD_NB=grid lease_c.sh head_ul), then
 #   lease_c.sh tlbytes (the total-Lagrangian DRAM bytes of every kernel against the floor), ncu (the prefetched
 #   passes), largest (LARGE_N=650 with the grid, about 2.7e8 particles), ul on an H100 (the 5x there)
+# Next (after the 2026-12-24 fifth-session H100 lease, docs/gpu_runs/2026-12-24d_h100: the list's own cells, its tests,
+#   the 5e7 head in both forms, the total-Lagrangian DRAM bytes): the largest N (LARGE_N=620 lease_c.sh largest on an
+#   H100, about 2.4e8 particles at 232 B; the command was cut off when the machine was taken back), the 5e7 head with
+#   the total-Lagrangian reference cells (HEAD_TLP=grid lease_c.sh head_tl: the memory against the 600 B; 401 B
+#   counted on the CPU), the bench at 5e7 with the own cells on an H100 (lease_c.sh big), Nsight on the prefetched
+#   passes (lease_c.sh ncu)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the

@@ -27,7 +27,8 @@
 #   bash tools/lease_c.sh big        the same at 368^3 = 5.0e7 with the list (rows past 2^31 entries, since 2026-12-24)
 #   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
 #   bash tools/lease_c.sh cells      the list's own cells (no hash grid between builds) against old_grid/ (bf2f9f4)
-#   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's)
+#   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's; head_tl takes
+#   HEAD_TLP=stored|grid, its total-Lagrangian pairs)
 set -u
 out=${OUT:-/tmp/out}; B=/opt/devwarp/bench/naive_solid_sph.py
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
@@ -39,10 +40,10 @@ for part in "$@"; do
     list) bb list ${T_LIST:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 --block-dim 0,128 ;;
     head_ul|head_tl)
       f=updated_lagrangian; [ $part = head_tl ] && f=total_lagrangian
-      nb=(); [ -n "${HEAD_NB:-}" ] && nb=(--neighbours $HEAD_NB)
+      nb=(); [ -n "${HEAD_NB:-}" ] && nb=(--neighbours $HEAD_NB); [ -n "${HEAD_TLP:-}" ] && nb+=(--tl-pairs $HEAD_TLP)
       T ${T_SCALE:-280} python3 -m sph_warp.studies.head --out /tmp/head_scale --scale ${HEAD_DX:-0.35e-3} --steps ${HEAD_STEPS:-20} \
-        --device cuda:0 --formulation $f "${nb[@]}" > $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt 2>&1
-      grep -h "^scale" $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt; tail -3 $out/c_$part${HEAD_NB:+_$HEAD_NB}.txt ;;
+        --device cuda:0 --formulation $f "${nb[@]}" > $out/c_$part${HEAD_NB:+_$HEAD_NB}${HEAD_TLP:+_$HEAD_TLP}.txt 2>&1
+      tail -3 $out/c_$part${HEAD_NB:+_$HEAD_NB}${HEAD_TLP:+_$HEAD_TLP}.txt ;;
     tests)
       SPH_WARP_TEST_DEVICES=cuda:0 T ${T_TESTS:-120} python3 -m pytest -q -p no:cacheprovider tests/test_neighbour_list.py \
         -k "not frame_that_cannot and not older_version and not sig and not another_particle_order and not int32" > $out/c_pytest.txt 2>&1

@@ -4,6 +4,7 @@ of a Nahum et al. (1977) style frontal blow; and the scale of the simple model o
     sph-warp study head --out DIR [--device cuda:0] [--levels N] [--cases simple,precise,nahum] [--end-time T]
                         [--formulation updated_lagrangian|total_lagrangian] [--label NAME]
     sph-warp study head --out DIR --scale 0.75e-3 --steps 200     # simple model from a phantom of 0.75 mm voxels
+                        [--neighbours grid|list] [--tl-pairs stored|grid]
 
 Each case's probes (`coup`: frontal brain, `contrecoup`: occipital or posterior-fossa brain) give the mean pressure
 over 12 mm spheres of brain; the study reports the peak positive coup pressure, the most negative contrecoup
@@ -193,9 +194,10 @@ def run_case(name, out_dir, device, levels, end_time, quiet, phantom=None, appen
     return s
 
 
-def scale_run(out_dir, device, spacing, steps, quiet, formulation=None, neighbours=None):
+def scale_run(out_dir, device, spacing, steps, quiet, formulation=None, neighbours=None, tl_pairs=None):
     """The simple model from a phantom of `spacing` [m] voxels (its bodies in `formulation`, default the case's;
-    the updated-Lagrangian pairs from `neighbours`, "grid" | "list", default the case's): N, steps/s,
+    the updated-Lagrangian pairs from `neighbours`, "grid" | "list", and the total-Lagrangian ones from `tl_pairs`,
+    "stored" | "grid", default the case's): N, steps/s,
     particle-steps/s, device memory [B]."""
     import warp as wp
 
@@ -210,6 +212,8 @@ def scale_run(out_dir, device, spacing, steps, quiet, formulation=None, neighbou
     path, text = case_text("simple", levels=0, phantom=folder, formulation=formulation)
     if neighbours is not None:
         text = text.replace("[simulation]\n", f'[simulation]\nneighbours = "{neighbours}"\n', 1)
+    if tl_pairs is not None:
+        text += f'\n[total_lagrangian]\npairs = "{tl_pairs}"\n'
     t0 = time.perf_counter()
     case = parse_case(text, path)
     t_load = time.perf_counter() - t0
@@ -229,7 +233,8 @@ def scale_run(out_dir, device, spacing, steps, quiet, formulation=None, neighbou
     return {"particles": sim.model.n, "spacing": spacing, "steps": taken, "steps_per_s": taken / dt,
             "particle_steps_per_s": sim.model.n * taken / dt, "memory_bytes": mem, "device": d.name,
             "load_s": t_load, "trip": s.trip(), "formulations": sorted(set(sim.pipeline.formulations)),
-            "neighbours": "list" if s.verlet is not None else "grid"}
+            "neighbours": ("list" if s.verlet is not None else "grid") if s.updated is not None else None,
+            "tl_pairs": sim.pipeline.tl_pairs if s.total is not None else None}
 
 
 def write_report(rows, out_dir, extra="", suffix=""):
@@ -297,6 +302,9 @@ def main(argv=None):
     p.add_argument("--neighbours", default=None, choices=("grid", "list"),
                    help="the scale run's updated-Lagrangian pairs (default: the case's list, or the grid where the "
                         "list would not fit the device's memory)")
+    p.add_argument("--tl-pairs", default=None, choices=("stored", "grid"),
+                   help="the scale run's total-Lagrangian pairs (default: the case's stored list, or the reference "
+                        "cells where it would not fit the device's memory)")
     p.add_argument("--append", default=None, metavar="TOML",
                    help='text added to every case, e.g. "[density_diffusion]\\ndelta = 0.1" (a literal \\n breaks lines)')
     p.add_argument("--label", default=None,
@@ -311,12 +319,15 @@ def main(argv=None):
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     if a.scale:
-        r = scale_run(a.out, a.device, a.scale, a.steps, a.quiet, a.formulation, a.neighbours)
+        r = scale_run(a.out, a.device, a.scale, a.steps, a.quiet, a.formulation, a.neighbours, a.tl_pairs)
         mem = f"{r['memory_bytes'] / 2**30:.2f} GiB" if r["memory_bytes"] else "n/a"
         print(f"scale: {r['particles']} particles at {r['spacing'] * 1e3:.3g} mm on {r['device']}: {r['steps']} steps, "
               f"{r['steps_per_s']:.2f} steps/s, {r['particle_steps_per_s']:.3e} particle-steps/s, peak device memory "
               f"{mem} ({r['memory_bytes'] / r['particles'] if r['memory_bytes'] else float('nan'):.0f} B a particle), "
-              f"{'/'.join(r['formulations'])}, {r['neighbours']}, case loading {r['load_s']:.1f} s, trip {r['trip']}")
+              f"{'/'.join(r['formulations'])}"
+              + (f", updated-Lagrangian pairs from the {r['neighbours']}" if r["neighbours"] else "")
+              + (f", total-Lagrangian pairs {r['tl_pairs']}" if r["tl_pairs"] else "")
+              + f", case loading {r['load_s']:.1f} s, trip {r['trip']}")
         return 0
     rows = []
     report = ""
