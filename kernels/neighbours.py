@@ -89,8 +89,8 @@ def make_verlet_kernels(cfg, core):
     and, gated on flag[2], the same fill at the support radius R = 2h alone: a list exact for this step only,
     which fits unless the pairs within 2h outgrew the width (the watchdog then stops the run,
     TRIP.NEIGHBOUR_LIST); verlet_done with gate 2 raises REQUEST.NEIGHBOUR_LIST (the host widens the list) and
-    leaves flag[0] set, so the next step rebuilds. `verlet_count` counts the pairs of each particle, for the
-    host's sizing only.
+    leaves flag[0] set, so the next step rebuilds. verlet_fill with count_only counts the pairs of each
+    particle, for the host's sizing only.
     """
     from .core import ISTATE, REQUEST, TRIP
 
@@ -248,35 +248,14 @@ def make_verlet_kernels(cfg, core):
             ids[m + 1] = v
 
     @wp.kernel(module=module)
-    def verlet_count(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
-                     ids: wp.array(dtype=wp.int32), is_total: wp.array(dtype=wp.int32),
-                     group: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
-        t = wp.tid()
-        i = ids[t]
-        n = int(0)
-        if centre(is_total, i):
-            xi = x[i]
-            xs = cell_coord((xi[0] - R) * inv)
-            ys = cell_coord((xi[1] - R) * inv)
-            zs = cell_coord((xi[2] - R) * inv)
-            xe = last_cell(xs, cell_coord((xi[0] + R) * inv), dims[0])
-            ye = last_cell(ys, cell_coord((xi[1] + R) * inv), dims[1])
-            ze = last_cell(zs, cell_coord((xi[2] + R) * inv), dims[2])
-            for cz in range(zs, ze + 1):
-                for cy in range(ys, ye + 1):
-                    for cx in range(xs, xe + 1):
-                        c = cell_index(dims, cx, cy, cz)
-                        for s in range(start[c], start[c + 1]):
-                            if listed(x, xi, R, is_total, group, i, ids[s]):
-                                n += 1
-        counts[i] = n
-
-    @wp.kernel(module=module)
     def verlet_fill(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
                     ids: wp.array(dtype=wp.int32), is_total: wp.array(dtype=wp.int32),
                     group: wp.array(dtype=wp.int32), width: int, gate: int, cond: wp.array(dtype=wp.int32),
-                    flag: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
-                    x_b: wp.array(dtype=vec3), istate: wp.array(dtype=wp.int32), trip_ids: wp.array(dtype=wp.int32)):
+                    flag: wp.array(dtype=wp.int32), count_only: int, nbr: wp.array2d(dtype=wp.int32),
+                    counts: wp.array(dtype=wp.int32), x_b: wp.array(dtype=vec3), istate: wp.array(dtype=wp.int32),
+                    trip_ids: wp.array(dtype=wp.int32)):
+        """The rows of the pairs within R [m] (at most width a particle); with count_only, counts[i] = all of
+        particle i's pairs and nothing else written (the host's sizing: width 0)."""
         t = wp.tid()
         if gated(cond, flag, gate):
             return
@@ -300,6 +279,9 @@ def make_verlet_kernels(cfg, core):
                                 if k < width:
                                     nbr[k, i] = j
                                 k += 1
+        if count_only != 0:
+            counts[i] = k
+            return
         if k > width:
             if gate == 0:
                 flag[2] = 1  # full: this step lists the pairs within the support radius alone
@@ -325,7 +307,6 @@ def make_verlet_kernels(cfg, core):
     return SimpleNamespace(
         verlet_force=verlet_force,
         verlet_check=verlet_check,
-        verlet_count=verlet_count,
         verlet_fill=verlet_fill,
         verlet_done=verlet_done,
         cells_zero=cells_zero,

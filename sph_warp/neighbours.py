@@ -297,9 +297,11 @@ class VerletList:
         sv = self.solver
         m = sv.model
         self.cells.build(sv.state.x)
-        wp.launch(self.k.verlet_count, dim=self.n,
-                  inputs=[sv.state.x, self._real(self.radius), *self.cells.args(), m.is_total, m.group],
-                  outputs=[self.counts], device=sv.device)
+        ones = self.cells.ones
+        wp.launch(self.k.verlet_fill, dim=self.n,
+                  inputs=[sv.state.x, self._real(self.radius), *self.cells.args(), m.is_total, m.group, 0, 0, ones,
+                          ones, 1],
+                  outputs=[self.nbr, self.counts, self.x_b, sv.istate, sv.trip_ids], device=sv.device)
         self.invalidate()
 
     def allocate(self):
@@ -330,7 +332,7 @@ class VerletList:
         for gate, radius in ((0, self.radius), (2, self.support)):
             wp.launch(self.k.verlet_fill, dim=self.n,
                       inputs=[x, self._real(radius), *self.cells.args(), m.is_total, m.group, self.width, gate,
-                              sv.cond, self.flag],
+                              sv.cond, self.flag, 0],
                       outputs=[self.nbr, self.counts, self.x_b, sv.istate, sv.trip_ids], device=sv.device)
             wp.launch(self.k.verlet_done, dim=1, inputs=[gate, sv.cond, self.flag], outputs=[sv.istate],
                       device=sv.device)
