@@ -417,7 +417,7 @@ def main(args):
                           f"split_stress={split} grid_cell={cell} particle_order={order}"
                           + (f" tl_pairs={src} tl_sweep={sweep}" if form == "total_lagrangian" else "")
                           + (f" neighbours=list skin={skin} builds={r['list_builds']} list_pairs="
-                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={branch}"
+                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={int(r['list_branch'])}"
                              if r["neighbours"] == "list" else "")
                           + (f" max_registers={cap} packed={int(r['packed_gather'])} block_dim={bd} prefetch={pf}"
                              if form != "total_lagrangian" else f" max_registers={cap} prefetch={pf}"), flush=True)
