@@ -61,8 +61,9 @@
 #   the 5e7 head in both forms, the total-Lagrangian DRAM bytes): the largest N (LARGE_N=620 lease_c.sh largest on an
 #   H100, about 2.4e8 particles at 232 B; the command was cut off when the machine was taken back), the 5e7 head with
 #   the total-Lagrangian reference cells (HEAD_TLP=grid lease_c.sh head_tl: the memory against the 600 B; 401 B
-#   counted on the CPU), the bench at 5e7 with the own cells on an H100 (lease_c.sh big), Nsight on the prefetched
-#   passes (lease_c.sh ncu)
+#   counted on the CPU), cells of h for the list's builds now that they are built in build steps only (lease_c.sh ul:
+#   --grid-cell 1,0.5 --rebuild-every 0,5; predicted -25 to -35 % a build), the bench at 5e7 with the own cells on an
+#   H100 (lease_c.sh big), Nsight on the prefetched passes (lease_c.sh ncu)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the
