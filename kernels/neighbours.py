@@ -294,7 +294,7 @@ def make_verlet_kernels(cfg, core):
     @wp.kernel(module=module)
     def verlet_done(gate: int, cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32),
                     istate: wp.array(dtype=wp.int32)):
-        if cond[0] == 0 or flag[gate] == 0:
+        if gated(cond, flag, gate):
             return
         if gate == 0:
             if flag[2] == 0:

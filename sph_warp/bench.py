@@ -152,7 +152,8 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         sim.solver = Solver(sim.model, sim.state, sim.pipeline, settings)
     if sim.solver.verlet is not None:
         sim.solver.verlet.force_every = int(rebuild_every)
-        sim.solver.verlet.conditional = bool(list_branch)
+        # (the branch only where the device's graphs can take one: list_branch=False turns it off, never on)
+        sim.solver.verlet.conditional = sim.solver.verlet.conditional and bool(list_branch)
     st = sim.state
     x = st.x.numpy()
     v = np.zeros_like(x)

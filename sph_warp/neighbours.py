@@ -1,8 +1,8 @@
 """Neighbour search on the host side: a `wp.HashGrid` sized to the points, and neighbour lists.
 
 The solver queries its grid inside the kernels, or (simulation.neighbours = "list") keeps a Verlet list on the
-device (`VerletList`, which bins the particles itself in its builds, `CellList`); the rest of this module serves the derivative operators, the renderer and the tests,
-which need explicit lists.
+device (`VerletList`, which bins the particles itself in its builds: `CellList`); the rest of this module serves
+the derivative operators, the renderer and the tests, which need explicit lists.
 """
 
 import math
@@ -15,7 +15,8 @@ from .kernels import forward_module
 from .devices import resolve_device
 from .kernels.smoothing import SUPPORT_FACTOR
 
-__all__ = ["grid_for_points", "NeighbourList", "CellList", "VerletList", "neighbour_counts", "neighbour_list", "interpolate"]
+__all__ = ["grid_for_points", "NeighbourList", "CellList", "VerletList", "neighbour_counts", "neighbour_list",
+           "interpolate"]
 
 _CACHE = {}
 
@@ -298,6 +299,7 @@ class VerletList:
         m = sv.model
         self.cells.build(sv.state.x)
         ones = self.cells.ones
+        # width 0, not gated (gate 0 of the always-set `ones`), count_only: nothing but counts is written
         wp.launch(self.k.verlet_fill, dim=self.n,
                   inputs=[sv.state.x, self._real(self.radius), *self.cells.args(), m.is_total, m.group, 0, 0, ones,
                           ones, 1],
