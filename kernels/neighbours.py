@@ -98,6 +98,9 @@ def make_verlet_kernels(cfg, core):
     vec3 = wp.types.vector(3, dtype=real)
     mixed = bool(cfg.mixed)
     separate = bool(cfg.contact)
+    nest = int(cfg.list_cells)  # cells of a build per grid cell along an axis (1: the grid's own)
+    nest_z = nest if cfg.dim == 3 else 1
+    unit = 2.0**-23 if real == wp.float32 else 2.0**-52  # the relative rounding unit of a coordinate
 
     @wp.func(module=module)
     def listed(x: wp.array(dtype=vec3), xi: vec3, R: real, is_total: wp.array(dtype=wp.int32),
@@ -159,8 +162,28 @@ def make_verlet_kernels(cfg, core):
 
     @wp.func(module=module)
     def cell_index(dims: wp.vec3i, cx: int, cy: int, cz: int) -> int:
-        """The cell of coordinates (cx, cy, cz) on the periodic grid of dims cells (HashGrid's hashing)."""
-        return wrap(cz, dims[2]) * (dims[0] * dims[1]) + wrap(cy, dims[1]) * dims[0] + wrap(cx, dims[0])
+        """The cell of coordinates (cx, cy, cz) on the periodic grid of dims cells: HashGrid's hashing, or, with
+        cells nested in the grid's (`list_cells` = m > 1), the grid cell's index times m^d plus the cell's place
+        within it, so that ids ordered by these cells are the grid's order refined within each grid cell."""
+        wx = wrap(cx, dims[0])
+        wy = wrap(cy, dims[1])
+        wz = wrap(cz, dims[2])
+        if wp.static(nest == 1):
+            return wz * (dims[0] * dims[1]) + wy * dims[0] + wx
+        px = dims[0] // nest
+        py = dims[1] // nest
+        inner = (wy % nest) * nest + wx % nest
+        outer = (wy // nest) * px + wx // nest
+        if wp.static(nest_z != 1):
+            inner += (wz % nest) * (nest * nest)
+            outer += (wz // nest) * (px * py)
+        return outer * wp.static(nest * nest * nest_z) + inner
+
+    @wp.func(module=module)
+    def slab_gap(v: real, c: int, size: real, margin: real) -> real:
+        """The distance [m] from v to the slab of cells c ([c, c + 1) x size), less a margin (at least 0)."""
+        lo = real(c) * size
+        return wp.max(wp.max(lo - v, v - lo - size) - margin, real(0.0))
 
     @wp.func(module=module)
     def point_cell(xi: vec3, inv: real, dims: wp.vec3i) -> int:
@@ -269,16 +292,40 @@ def make_verlet_kernels(cfg, core):
             xe = last_cell(xs, cell_coord((xi[0] + R) * inv), dims[0])
             ye = last_cell(ys, cell_coord((xi[1] + R) * inv), dims[1])
             ze = last_cell(zs, cell_coord((xi[2] + R) * inv), dims[2])
+            # the sweep keeps the cells that reach the ball of radius R: a row of cells (cy, cz) only if its
+            # slab pair lies within R, and in it the cells over the ball's chord. An axis swept whole (as many
+            # cells as the grid has: its hashing wraps) is kept whole. The margin (a thousandth of a cell and
+            # 64 rounding units of the coordinates) keeps every cell a pair could be binned in, so the list
+            # holds the pairs of the full sweep in the full sweep's order
+            size = real(1.0) / inv
+            margin = real(1.0e-3) * size + real(wp.static(64.0 * unit)) * (wp.abs(xi[0]) + wp.abs(xi[1]) + wp.abs(xi[2]))
+            whole_x = xe - xs + 1 == dims[0]
+            whole_y = ye - ys + 1 == dims[1]
+            whole_z = ze - zs + 1 == dims[2]
             for cz in range(zs, ze + 1):
+                gz = real(0.0)
+                if not whole_z:
+                    gz = slab_gap(xi[2], cz, size, margin)
                 for cy in range(ys, ye + 1):
-                    for cx in range(xs, xe + 1):
-                        c = cell_index(dims, cx, cy, cz)
-                        for s in range(start[c], start[c + 1]):
-                            j = ids[s]
-                            if listed(x, xi, R, is_total, group, i, j):
-                                if k < width:
-                                    nbr[k, i] = j
-                                k += 1
+                    gy = real(0.0)
+                    if not whole_y:
+                        gy = slab_gap(xi[1], cy, size, margin)
+                    r2 = R * R - gy * gy - gz * gz
+                    if r2 >= real(0.0):
+                        a = xs
+                        b = xe
+                        if not whole_x:
+                            w = wp.sqrt(r2) + margin
+                            a = wp.max(xs, cell_coord((xi[0] - w) * inv))
+                            b = wp.min(xe, cell_coord((xi[0] + w) * inv))
+                        for cx in range(a, b + 1):
+                            c = cell_index(dims, cx, cy, cz)
+                            for s in range(start[c], start[c + 1]):
+                                j = ids[s]
+                                if listed(x, xi, R, is_total, group, i, j):
+                                    if k < width:
+                                        nbr[k, i] = j
+                                    k += 1
         if count_only != 0:
             counts[i] = k
             return

@@ -112,7 +112,8 @@ def load_baseline(path):
 def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubic_spline", count_neighbours=True,
                 split_stress=False, grid_cell=1.0, formulation="updated_lagrangian", profile=False, baseline=None,
                 frame_every=100, particle_order="input", tl_pairs="stored", tl_sweep=2, neighbours="list", skin=0.1,
-                max_registers=0, rebuild_every=0, packed=None, block_dim=0, prefetch=None, list_branch=True):
+                max_registers=0, rebuild_every=0, packed=None, block_dim=0, prefetch=None, list_branch=True,
+                list_cells=1):
     """Time `steps` solver steps on an n1^3 lattice; returns a dict of N, ms/step, particle-steps/s.
 
     split_stress: constitutive update in its own pass; grid_cell: hash-grid cell over the support radius;
@@ -131,7 +132,8 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     prefetch: pipeline.prefetch_pairs (the pair loops of the list and of the total-Lagrangian stored pairs load
     the next pair's index, 1, or index and position, 2, before the current pair is computed; 0 as each iteration
     comes; None: the default); list_branch: the list's builds in a conditional node of the step's graph (True,
-    the solver's default) or launched in every step and gated in their kernels (False)."""
+    the solver's default) or launched in every step and gated in their kernels (False); list_cells:
+    pipeline.list_cells (the list's build cells per grid cell of 2h along an axis)."""
     import dataclasses
 
     from .pipeline import Pipeline
@@ -143,10 +145,10 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     packed = Pipeline.packed_gather if packed is None else int(packed)
     prefetch = Pipeline.prefetch_pairs if prefetch is None else int(prefetch)
     if (split_stress or grid_cell != 1.0 or tl_sweep != 2 or max_registers or packed != Pipeline.packed_gather
-            or block_dim or prefetch != Pipeline.prefetch_pairs):
+            or block_dim or prefetch != Pipeline.prefetch_pairs or int(list_cells) != Pipeline.list_cells):
         sim.pipeline = dataclasses.replace(sim.pipeline, split_stress=split_stress, tl_sweep=tl_sweep,
                                            max_registers=max_registers, packed_gather=packed, block_dim=int(block_dim),
-                                           prefetch_pairs=prefetch)
+                                           prefetch_pairs=prefetch, list_cells=int(list_cells))
         settings = SolverSettings(sim.case)
         settings.grid_cell = grid_cell
         sim.solver = Solver(sim.model, sim.state, sim.pipeline, settings)
@@ -178,6 +180,7 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
     if s.verlet is not None:
         out["skin"] = skin
         out["list_branch"] = s.verlet.conditional  # (False also where the graph could not branch)
+        out["list_cells"] = sim.pipeline.list_cells
         out["list_builds"] = s.verlet.builds - builds0
         out["list_pairs_per_particle"] = s.verlet.pairs / sim.model.n
     if s.total is not None:
@@ -279,7 +282,8 @@ def _table(rows, frame_every=100):
                                 f" (split {r['split_stress']}, cell {r['grid_cell']})")
             + (" (cells)" if r.get("particle_order") == "cells" else "")
             + (f" (list, skin {r['skin']:g}, {r['list_builds']} builds in {r['steps']} steps"
-               + ("" if r.get("list_branch", True) else ", builds gated in their kernels") + ")"
+               + ("" if r.get("list_branch", True) else ", builds gated in their kernels")
+               + (f", builds in cells of 2h/{r['list_cells']}" if r.get("list_cells", 1) != 1 else "") + ")"
                if r.get("neighbours") == "list" else "")
             + (f" (at most {r['max_registers']} registers)" if r.get("max_registers") else "")
             + ({0: " (neighbour values from the arrays)", 1: " (packed records)"}.get(r.get("packed_gather"), "")
@@ -362,6 +366,11 @@ def main(args):
         from .errors import InputError
 
         raise InputError("--list-branch", f"unknown {branches!r}; choose from 1 (a conditional node), 0 (gated kernels)")
+    nests = [int(x) for x in str(getattr(args, "list_cells", "1")).split(",")]
+    if any(k not in (1, 2, 3, 4) for k in nests):
+        from .errors import InputError
+
+        raise InputError("--list-cells", f"unknown {nests!r}; choose from 1 (cells of 2h), 2 (of h), 3, 4")
     packs = [int(x) for x in str(getattr(args, "packed", "2")).split(",")]
     if any(k not in (0, 1, 2) for k in packs):
         from .errors import InputError
@@ -381,10 +390,11 @@ def main(args):
     knobs = [(c, pk, bd, pf) for c in caps for pk in packs for bd in blocks for pf in prefetches]
     for n1 in args.sizes:
         for form in forms:
-            pair_src = [(nb, sk, k, br) for nb in lists for sk in (skins if nb == "list" else [0.1])
-                        for k in (rebuilds if nb == "list" else [0]) for br in (branches if nb == "list" else [1])] \
-                if form != "total_lagrangian" else [("grid", 0.1, 0, 1)]
-            for order, src, (nbs, skin, every, branch), (cap, pk, bd, pf) in [(o, p, q, c) for o in orders
+            pair_src = [(nb, sk, k, br, lc) for nb in lists for sk in (skins if nb == "list" else [0.1])
+                        for k in (rebuilds if nb == "list" else [0]) for br in (branches if nb == "list" else [1])
+                        for lc in (nests if nb == "list" else [1])] \
+                if form != "total_lagrangian" else [("grid", 0.1, 0, 1, 1)]
+            for order, src, (nbs, skin, every, branch, nest), (cap, pk, bd, pf) in [(o, p, q, c) for o in orders
                                                  for p in (sources if form == "total_lagrangian" else ["stored"])
                                                  for q in pair_src for c in knobs
                                                  if (form != "total_lagrangian" or c[1:3] == knobs[0][1:3])
@@ -404,7 +414,7 @@ def main(args):
                                     frame_every=getattr(args, "frame_every", 100), particle_order=order,
                                     tl_pairs=src, tl_sweep=sweep, neighbours=nbs, skin=skin, max_registers=cap,
                                     rebuild_every=every, packed=pk, block_dim=bd, prefetch=pf,
-                                    list_branch=bool(branch))
+                                    list_branch=bool(branch), list_cells=nest)
                     if "naive_ms_per_step" in r:
                         naive[n1] = r["naive_ms_per_step"]
                     elif n1 in naive and not split and form != "fluid":  # this process's naive run
@@ -418,7 +428,7 @@ def main(args):
                           f"split_stress={split} grid_cell={cell} particle_order={order}"
                           + (f" tl_pairs={src} tl_sweep={sweep}" if form == "total_lagrangian" else "")
                           + (f" neighbours=list skin={skin} builds={r['list_builds']} list_pairs="
-                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={int(r['list_branch'])}"
+                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={int(r['list_branch'])} list_cells={nest}"
                              if r["neighbours"] == "list" else "")
                           + (f" max_registers={cap} packed={int(r['packed_gather'])} block_dim={bd} prefetch={pf}"
                              if form != "total_lagrangian" else f" max_registers={cap} prefetch={pf}"), flush=True)

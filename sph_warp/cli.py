@@ -96,6 +96,9 @@ def _parser():
                    help="the neighbour list's builds in a conditional node of the step's CUDA graph (1, default: a "
                         "step without a build launches none of them) or launched in every step and gated in their "
                         "kernels (0); comma-separated for both")
+    b.add_argument("--list-cells", default="1", metavar="M[,M]",
+                   help="the neighbour list's builds bin the particles in M cells an axis of each grid cell of 2h "
+                        "(1, default; 2: cells of h, fewer candidates a build); comma-separated for several")
     b.add_argument("--frame-every", type=int, default=100, metavar="K",
                    help="steps between the frame copies whose slowdown is measured (default 100)")
 

@@ -148,6 +148,11 @@ class CellList:
     the particle ids by cell (ascending within a cell, as HashGrid's stable sort leaves them), cell c's from
     start[c] to start[c + 1]. So a list filled from it lists the grid's pairs in the grid's order.
 
+    With pipeline.list_cells = m > 1 the cells are m to an axis of each grid cell (cells of 2h / m), numbered
+    grid cell by grid cell: the ids are then the grid's order refined within each grid cell, so the pair passes,
+    which take their particles in this order, keep the grid order's locality, while a build's sweep scans fewer
+    candidates (about 0.53 of them with cells of h, counted in BENCHMARKS.md).
+
     Built by kernels alone (zero, count, prefix sum in tiles, scatter, order within a cell): no sort and no
     allocation, so that a build can sit in a conditional node of the step's CUDA graph, which HashGrid's radix
     sort cannot; every launch is also gated on the device (cond[0], flag[gate]) like the list's own. The order
@@ -161,16 +166,21 @@ class CellList:
         self.k = solver.kernels.verlet
         self.n = solver.model.n
         npr = np.float32 if solver.real is wp.float32 else np.float64
-        self.inv = solver.real(float(npr(1.0) / npr(solver.cell)))  # 1 / cell [1/m], rounded as HashGrid rounds it
+        m = int(solver.pipeline.list_cells)
+        self.nest = (m, m, m if solver.model.dim == 3 else 1)  # build cells per grid cell along each axis
+        # 1 / cell [1/m], rounded as HashGrid rounds it (times m: a power of 2 nests the cells exactly)
+        self.inv = solver.real(float(npr(1.0) / npr(solver.cell) * npr(m)))
         with wp.ScopedDevice(solver.device):
             self.ids = wp.array(np.arange(max(self.n, 1), dtype=np.int32))  # (a valid order before any build)
             self.ones = wp.ones(3, dtype=wp.int32)  # cond and flag of a build that is not gated
         self.resize(solver.grid_dims)
 
     def resize(self, dims):
-        """Cells of a grid of dims = (nx, ny, nz) cells; the scan's levels: the tiles' totals, then theirs."""
-        self.dims = wp.vec3i(*[int(d) for d in dims])
-        cells = int(dims[0]) * int(dims[1]) * int(dims[2])
+        """Cells of a grid of dims = (nx, ny, nz) grid cells (each nested ones to an axis); the scan's levels: the
+        tiles' totals, then theirs."""
+        dims = [int(d) * m for d, m in zip(dims, self.nest)]
+        self.dims = wp.vec3i(*dims)
+        cells = dims[0] * dims[1] * dims[2]
         self.cells = cells
         with wp.ScopedDevice(self.solver.device):
             self.start = wp.zeros(cells + 1, dtype=wp.int32)

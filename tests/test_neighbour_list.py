@@ -107,12 +107,28 @@ def test_builds_in_a_branch_or_gated_in_their_kernels_are_the_same_run(device):
         np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
 
 
-@pytest.mark.parametrize("dims", [(7, 5, 3), (40, 30, 1), (130, 90, 100)], ids=["wrapped", "2d", "three_levels"])
-def test_the_list_cells_are_a_stable_sort_by_cell(dims, device):
+def _with_pipeline(text, device, **knobs):
+    """A Simulation of the case text whose solver is built on its pipeline with `knobs` replaced."""
+    import dataclasses
+
+    from sph_warp.solver import Solver, SolverSettings
+
+    sim = Simulation(parse_case(text, "list.toml"), device=device)
+    sim.pipeline = dataclasses.replace(sim.pipeline, **knobs)
+    sim.solver = Solver(sim.model, sim.state, sim.pipeline, SolverSettings(sim.case))
+    return sim
+
+
+@pytest.mark.parametrize("dims,nest", [((7, 5, 3), 1), ((40, 30, 1), 1), ((130, 90, 100), 1), ((7, 5, 3), 2),
+                                       ((40, 30, 1), 2)],
+                         ids=["wrapped", "2d", "three_levels", "nested_wrapped", "nested_2d"])
+def test_the_list_cells_are_a_stable_sort_by_cell(dims, nest, device):
     """The list's own cells: ids sorted by HashGrid's periodic cell of each point (ascending within a cell) and
     start[c] the first of cell c, for points that wrap around a small grid (negative coordinates too), a 2D
-    grid, and 1.17e6 cells (a prefix sum over three levels of tiles)."""
-    sim = Simulation(parse_case(disc("list", 0.1), "list.toml"), device=device)
+    grid, and 1.17e6 cells (a prefix sum over three levels of tiles). Nested (pipeline.list_cells = 2: cells of
+    h, two to an axis of a grid cell, numbered grid cell by grid cell; the 3D mixed scene's cells), the ids are
+    HashGrid's order refined: sorted by (grid cell, cell within it)."""
+    sim = _with_pipeline(disc("list", 0.1) if nest == 1 else mixed("list", 0.1), device, list_cells=nest)
     cells = sim.solver.verlet.cells
     n, cell = cells.n, sim.solver.cell
     rng = np.random.default_rng(3)
@@ -120,27 +136,83 @@ def test_the_list_cells_are_a_stable_sort_by_cell(dims, device):
     if dims[2] == 1:
         x[:, 2] = 0.0
     cells.resize(dims)
+    m = np.array([nest, nest, nest])
+    assert tuple(int(d) for d in cells.dims) == tuple(np.array(dims) * m)
     cells.build(wp.array(x, dtype=sim.solver.k.vec3, device=device))
-    c = np.floor(x * float(cells.inv)).astype(np.int64) % np.array(dims)
-    key = (c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0]
+    g = np.floor(x * float(sim.solver.real(1.0 / sim.solver.cell))).astype(np.int64)  # the grid cells of 2h
+    c = np.floor(x * float(cells.inv)).astype(np.int64)
+    np.testing.assert_array_equal(c // m, g)  # (cells of h inside their grid cell: the factor 2 is exact)
+    g %= np.array(dims)
+    c %= np.array(dims) * m
+    inner = ((c[:, 2] % nest) * nest + c[:, 1] % nest) * nest + c[:, 0] % nest
+    key = ((g[:, 2] * dims[1] + g[:, 1]) * dims[0] + g[:, 0]) * nest**3 + inner
     ids = np.argsort(key, kind="stable")
     np.testing.assert_array_equal(cells.ids.numpy()[:n], ids)
-    start = np.searchsorted(key[ids], np.arange(np.prod(dims) + 1))
+    if nest == 1:  # HashGrid's own order
+        np.testing.assert_array_equal(ids, np.argsort(g[:, 2] * dims[1] * dims[0] + g[:, 1] * dims[0] + g[:, 0],
+                                                      kind="stable"))
+    else:  # within a grid cell only
+        np.testing.assert_array_equal(np.sort(key[ids] // nest**3), key[ids] // nest**3)
+    start = np.searchsorted(key[ids], np.arange(cells.cells + 1))
     np.testing.assert_array_equal(cells.start.numpy(), start)
 
 
+@pytest.mark.parametrize("scene,t_end", [(disc, 1.2e-5), (mixed, 2.0e-6)], ids=["disc_2d", "mixed_3d_contact"])
+def test_a_list_built_in_cells_of_h_holds_the_same_pairs(scene, t_end, device):
+    """pipeline.list_cells = 2: the builds bin the particles in cells of h and sweep fewer of them; the list
+    holds the same pairs (each particle's within R_list, nothing else) in another order, and the pair passes take
+    the particles in another order, so the run equals the one built in cells of 2h to round-off (fp64)."""
+    def run(nest):
+        sim = _with_pipeline(scene("list"), device, list_cells=nest)
+        sim.solver.advance(t_end)
+        st = sim.solver.state
+        return sim, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+
+    a, ref = run(1)
+    b, got = run(2)
+    assert b.solver.verlet.cells.nest[0] == 2 and b.solver.verlet.builds == a.solver.verlet.builds > 1
+    _assert_complete(b.solver.verlet, device)
+    for k in ref:
+        np.testing.assert_allclose(got[k], ref[k], rtol=0.0, atol=1e-10 * np.abs(ref[k]).max(), err_msg=k)
+    assert np.abs(ref["v"]).max() > 1.0  # the bodies moved
+
+
 def _assert_complete(vl, device):
-    """The list holds, for each particle, exactly the others within R_list of its positions at the last build."""
+    """The list holds, for each particle, exactly the others within R_list of its positions at the last build (of
+    an updated-Lagrangian particle, the updated-Lagrangian others of its bond group)."""
     x_b = vl.x_b.numpy()
     counts, nbr = vl.counts.numpy(), vl.nbr.numpy()  # the k-th pair of i at nbr[k, i]
     assert nbr.shape == (vl.width, vl.n)
     d2 = ((x_b[:, None, :] - x_b[None, :, :]) ** 2).sum(-1)
     within = d2 < vl.radius**2
     np.fill_diagonal(within, False)
+    m = vl.solver.model
+    is_total, group = m.is_total.numpy(), m.group.numpy()
+    if len(is_total) == vl.n:  # (one entry: every particle updated-Lagrangian)
+        within &= (is_total[:, None] == 0) & (is_total[None, :] == 0)
+    if len(group) == vl.n:
+        within &= group[:, None] == group[None, :]
     for i in range(x_b.shape[0]):
         row = nbr[:counts[i], i]
         assert len(set(row.tolist())) == len(row)
         assert set(row.tolist()) == set(np.flatnonzero(within[i]).tolist()), i
+
+
+@pytest.mark.parametrize("scene,nest,dims", [(disc, 1, (3, 2, 1)), (mixed, 2, (3, 2, 2)), (mixed, 1, (40, 2, 1))],
+                         ids=["disc_2d_wrapped", "mixed_nested_wrapped", "mixed_one_axis_wrapped"])
+def test_a_build_on_a_few_cells_that_wrap_holds_every_pair(scene, nest, dims, device):
+    """A build's sweep keeps the cells that reach a particle's ball, except along an axis it sweeps whole, where
+    the periodic hashing puts far cells in near ones: on grids of a few cells that wrap along some axes and not
+    others (nested cells of h too), the list still holds exactly the pairs within its radius."""
+    sim = _with_pipeline(scene("list"), device, list_cells=nest)
+    sv = sim.solver
+    sv.initialize()
+    vl = sv.verlet
+    vl.cells.resize(dims)
+    vl.invalidate()
+    vl._build(sv.state.x)
+    assert vl.flag.numpy()[0] == 0  # the build ran and fitted
+    _assert_complete(vl, device)
 
 
 def test_list_holds_every_pair_within_its_radius(device):

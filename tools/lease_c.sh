@@ -27,6 +27,7 @@
 #   bash tools/lease_c.sh big        the same at 368^3 = 5.0e7 with the list (rows past 2^31 entries, since 2026-12-24)
 #   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
 #   bash tools/lease_c.sh cells      the list's own cells (no hash grid between builds) against old_grid/ (bf2f9f4)
+#   bash tools/lease_c.sh sweep      the builds' sweep cut to the ball, and in cells of h, against old_sweep/ (96487b5)
 #   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's; head_tl takes
 #   HEAD_TLP=stored|grid, its total-Lagrangian pairs)
 set -u
@@ -97,6 +98,15 @@ for part in "$@"; do
           --json $out/c_oldgrid.json > $out/c_oldgrid.txt 2>&1 ); grep "^|" $out/c_oldgrid.txt | cut -c1-170
       bb cells ${T_CELLS:-150} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
         --list-branch 1,0 ;;
+    sweep)
+      # the list's builds sweeping only the cells that reach a particle's ball, and in cells of h nested in the
+      # grid's (--list-cells 2), against the tree before (old_sweep/: mkdir old_sweep && git archive 96487b5
+      # sph_warp kernels | tar -x -C old_sweep here, not committed), 1e6 and 8e6, no build and a build every 5
+      ( cd old_sweep && PYTHONPATH=$PWD:/opt/devwarp T ${T_SWEEP:-150} python3 -m sph_warp bench --device cuda:0 \
+          --particle-order cells --no-profile --sizes 100 200 --rebuild-every 0,5 --baseline $B \
+          --json $out/c_oldsweep.json > $out/c_oldsweep.txt 2>&1 ); grep "^|" $out/c_oldsweep.txt | cut -c1-170
+      bb sweep ${T_SWEEP:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
+        --list-cells 1,2 ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
   esac
   echo "[$part: $(( $(date +%s) - s0 )) s]"
