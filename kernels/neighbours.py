@@ -117,6 +117,21 @@ def make_verlet_kernels(cfg, core):
         return ok
 
     @wp.func(module=module)
+    def sweep(x: wp.array(dtype=vec3), xi: vec3, R: real, is_total: wp.array(dtype=wp.int32),
+              group: wp.array(dtype=wp.int32), i: int, ids: wp.array(dtype=wp.int32), b: int, e: int, width: int,
+              nbr: wp.array2d(dtype=wp.int32), k0: int) -> int:
+        """Particle i's pairs among the ids b..e-1 into its row (the first `width`), after the k0 found so far;
+        returns the count."""
+        k = k0
+        for s in range(b, e):
+            j = ids[s]
+            if listed(x, xi, R, is_total, group, i, j):
+                if k < width:
+                    nbr[k, i] = j
+                k += 1
+        return k
+
+    @wp.func(module=module)
     def centre(is_total: wp.array(dtype=wp.int32), i: int) -> bool:
         if wp.static(mixed):
             return is_total[i] == 0
@@ -318,14 +333,22 @@ def make_verlet_kernels(cfg, core):
                             w = wp.sqrt(r2) + margin
                             a = wp.max(xs, cell_coord((xi[0] - w) * inv))
                             b = wp.min(xe, cell_coord((xi[0] + w) * inv))
-                        for cx in range(a, b + 1):
-                            c = cell_index(dims, cx, cy, cz)
-                            for s in range(start[c], start[c + 1]):
-                                j = ids[s]
-                                if listed(x, xi, R, is_total, group, i, j):
-                                    if k < width:
-                                        nbr[k, i] = j
-                                    k += 1
+                        if wp.static(nest == 1):
+                            # a row's cells a..b follow each other in the hashing, so their ids are one range
+                            # (two where the row wraps past the grid's edge): the same candidates in the same
+                            # order as cell by cell, without a cell's lookups
+                            row = cell_index(dims, 0, cy, cz)
+                            wa = wrap(a, dims[0])
+                            wb = wa + b - a
+                            k = sweep(x, xi, R, is_total, group, i, ids, start[row + wa],
+                                      start[row + wp.min(wb, dims[0] - 1) + 1], width, nbr, k)
+                            if wb >= dims[0]:
+                                k = sweep(x, xi, R, is_total, group, i, ids, start[row],
+                                          start[row + wb - dims[0] + 1], width, nbr, k)
+                        else:
+                            for cx in range(a, b + 1):
+                                c = cell_index(dims, cx, cy, cz)
+                                k = sweep(x, xi, R, is_total, group, i, ids, start[c], start[c + 1], width, nbr, k)
         if count_only != 0:
             counts[i] = k
             return

@@ -198,8 +198,10 @@ def _assert_complete(vl, device):
         assert set(row.tolist()) == set(np.flatnonzero(within[i]).tolist()), i
 
 
-@pytest.mark.parametrize("scene,nest,dims", [(disc, 1, (3, 2, 1)), (mixed, 2, (3, 2, 2)), (mixed, 1, (40, 2, 1))],
-                         ids=["disc_2d_wrapped", "mixed_nested_wrapped", "mixed_one_axis_wrapped"])
+@pytest.mark.parametrize("scene,nest,dims", [(disc, 1, (3, 2, 1)), (disc, 1, (6, 5, 1)), (mixed, 2, (3, 2, 2)),
+                                             (mixed, 1, (40, 2, 1))],
+                         ids=["disc_2d_wrapped", "disc_2d_rows_cut_and_wrapped", "mixed_nested_wrapped",
+                              "mixed_one_axis_wrapped"])
 def test_a_build_on_a_few_cells_that_wrap_holds_every_pair(scene, nest, dims, device):
     """A build's sweep keeps the cells that reach a particle's ball, except along an axis it sweeps whole, where
     the periodic hashing puts far cells in near ones: on grids of a few cells that wrap along some axes and not
