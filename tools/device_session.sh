@@ -64,6 +64,11 @@
 #   counted on the CPU), cells of h for the list's builds now that they are built in build steps only (lease_c.sh ul:
 #   --grid-cell 1,0.5 --rebuild-every 0,5; predicted -25 to -35 % a build), the bench at 5e7 with the own cells on an
 #   H100 (lease_c.sh big), Nsight on the prefetched passes (lease_c.sh ncu)
+# Next (after the 2026-12-24 sixth-session H200 leases, docs/gpu_runs/2026-12-24e_h200: cells of h unnested, the sweep
+#   cut to the ball and rows as one range, the 5e7 total-Lagrangian head with the reference cells): on an H100 the
+#   sweep against the tree before (lease_c.sh sweep, old_sweep/ from 96487b5), the list tests on cuda:0 with the row
+#   ranges (TESTS_K='without_skin or wrap_holds or cells_of_h or stable_sort' lease_c.sh tests), Nsight on the fill
+#   (lease_c.sh ncufill), the largest N (LARGE_N=620 lease_c.sh largest), the bench at 5e7 (lease_c.sh big)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the

@@ -28,6 +28,7 @@
 #   bash tools/lease_c.sh tlbytes    Nsight on every kernel of a total-Lagrangian step (DRAM bytes against the floor)
 #   bash tools/lease_c.sh cells      the list's own cells (no hash grid between builds) against old_grid/ (bf2f9f4)
 #   bash tools/lease_c.sh sweep      the builds' sweep cut to the ball, and in cells of h, against old_sweep/ (96487b5)
+#   bash tools/lease_c.sh ncufill    Nsight Compute on the list's fill (a build every step, 1e6)
 #   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's; head_tl takes
 #   HEAD_TLP=stored|grid, its total-Lagrangian pairs)
 set -u
@@ -47,7 +48,7 @@ for part in "$@"; do
       tail -3 $out/c_$part${HEAD_NB:+_$HEAD_NB}${HEAD_TLP:+_$HEAD_TLP}.txt ;;
     tests)
       SPH_WARP_TEST_DEVICES=cuda:0 T ${T_TESTS:-120} python3 -m pytest -q -p no:cacheprovider tests/test_neighbour_list.py \
-        -k "not frame_that_cannot and not older_version and not sig and not another_particle_order and not int32" > $out/c_pytest.txt 2>&1
+        -k "${TESTS_K:-not frame_that_cannot and not older_version and not sig and not another_particle_order and not int32}" > $out/c_pytest.txt 2>&1
       tail -3 $out/c_pytest.txt ;;
     spheric2) T ${T_SPH2:-300} python3 -m sph_warp.studies.spheric2 --out $out/spheric2 --device cuda:0 --spacing 0.01 \
         --end-time ${SPH2_END:-1.5} --interval 5e-4 > $out/c_spheric2.txt 2>&1; tail -12 $out/c_spheric2.txt ;;
@@ -107,6 +108,11 @@ for part in "$@"; do
           --json $out/c_oldsweep.json > $out/c_oldsweep.txt 2>&1 ); grep "^|" $out/c_oldsweep.txt | cut -c1-170
       bb sweep ${T_SWEEP:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
         --list-cells 1,2 ;;
+    ncufill)
+      # Nsight Compute on the list's fill, a build in every step (1e6, cells): duration, occupancy, stalls
+      OUT=$out/ncu_fill NCU_FORMS=updated_lagrangian NCU_KERNELS=verlet_fill NCU_SKIP=${NCU_SKIP:-4} NCU_COUNT=4 \
+        NCU_BENCH_ARGS='--rebuild-every 1' TAIL=60 bash tools/device_session.sh ncu
+      cat $out/ncu_fill/ncu_updated_lagrangian_short.txt 2>/dev/null | head -40 ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
   esac
   echo "[$part: $(( $(date +%s) - s0 )) s]"
