@@ -103,13 +103,14 @@ for part in "$@"; do
         --json "$out/bench.json" > "$out/bench.txt" 2>&1; tail -20 "$out/bench.txt" ;;
     ncu)
       # Nsight Compute on the neighbour passes (NCU_FORMS, 1e6 particles stored by cell): throughput, occupancy,
-      # launch figures (registers) and the warp stalls of each pass
+      # launch figures (registers) and the warp stalls of each pass. Nsight does not profile the kernels of a graph
+      # that has conditional nodes (2026-12-24), so the list's builds are gated in their kernels (--list-branch 0)
       for f in ${NCU_FORMS:-updated_lagrangian total_lagrangian}; do
         T ${T_NCU:-150} ncu --clock-control none --kernel-name regex:"${NCU_KERNELS:-strain_rate|momentum|deformation}" \
           --launch-skip ${NCU_SKIP:-6} --launch-count ${NCU_COUNT:-2} --section SpeedOfLight --section Occupancy \
           --section LaunchStats --section WarpStateStats --section MemoryWorkloadAnalysis \
           python3 -m sph_warp bench --device cuda:0 --sizes ${NCU_SIZE:-100} --steps 3 --formulation $f \
-          --particle-order cells --no-profile ${NCU_BENCH_ARGS:-} > "$out/ncu_$f.txt" 2>&1
+          --particle-order cells --no-profile --list-branch 0 ${NCU_BENCH_ARGS:-} > "$out/ncu_$f.txt" 2>&1
         grep -E "^  [a-z_]+_[0-9a-f]+_cuda_kernel|Duration|Memory Throughput|DRAM Throughput|L1/TEX Cache Throughput|L2 Cache Throughput|Compute \(SM\) Throughput|Registers Per|Achieved Occupancy|Theoretical Occupancy|L1/TEX Hit|L2 Hit|Stall|Warp Cycles Per Issued" "$out/ncu_$f.txt" | head -60 > "$out/ncu_${f}_short.txt"
       done ;;
     listcase)

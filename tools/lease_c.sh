@@ -111,7 +111,7 @@ for part in "$@"; do
     ncufill)
       # Nsight Compute on the list's fill, a build in every step (1e6, cells): duration, occupancy, stalls
       OUT=$out/ncu_fill NCU_FORMS=updated_lagrangian NCU_KERNELS=verlet_fill NCU_SKIP=${NCU_SKIP:-4} NCU_COUNT=4 \
-        NCU_BENCH_ARGS='--rebuild-every 1' TAIL=60 bash tools/device_session.sh ncu
+        NCU_BENCH_ARGS='--rebuild-every 1 --list-branch 0' TAIL=60 bash tools/device_session.sh ncu
       cat $out/ncu_fill/ncu_updated_lagrangian_short.txt 2>/dev/null | head -40 ;;
     f64) bb f64 ${T_F64:-150} --baseline $B --sizes 200 --precision f64 --formulation updated_lagrangian,total_lagrangian ;;
   esac
