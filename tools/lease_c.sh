@@ -36,6 +36,11 @@ out=${OUT:-/tmp/out}; B=/opt/devwarp/bench/naive_solid_sph.py
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 T() { local s=$1; shift; timeout -s INT "$s" "$@"; }
 bb() { n=$1; t=$2; shift 2; T $t python3 -m sph_warp bench --device cuda:0 --particle-order cells --no-profile --json $out/c_$n.json "$@" > $out/c_$n.txt 2>&1; grep "^|" $out/c_$n.txt | cut -c1-240; }
+# the updated-Lagrangian rows of a tree before a change (unpacked in folder $1 beside this one), 1e6 and 8e6, no build
+# and a build every 5 steps, into c_$2.txt/json, within $3 seconds
+old_tree() { ( cd $1 && PYTHONPATH=$PWD:/opt/devwarp T $3 python3 -m sph_warp bench --device cuda:0 --particle-order cells \
+    --no-profile --sizes 100 200 --rebuild-every 0,5 --baseline $B --json $out/c_$2.json > $out/c_$2.txt 2>&1 )
+  grep "^|" $out/c_$2.txt | cut -c1-170; }
 for part in "$@"; do
   s0=$(date +%s)
   case $part in
@@ -94,18 +99,14 @@ for part in "$@"; do
       # the list binning its particles itself in its builds (no hash grid in steps without one), against the tree
       # before (old_grid/: mkdir old_grid && git archive bf2f9f4 sph_warp kernels | tar -x -C old_grid here, not
       # committed), 1e6 and 8e6, no build and a build every 5 steps, the builds in a conditional node and gated
-      ( cd old_grid && PYTHONPATH=$PWD:/opt/devwarp T ${T_CELLS:-150} python3 -m sph_warp bench --device cuda:0 \
-          --particle-order cells --no-profile --sizes 100 200 --rebuild-every 0,5 --baseline $B \
-          --json $out/c_oldgrid.json > $out/c_oldgrid.txt 2>&1 ); grep "^|" $out/c_oldgrid.txt | cut -c1-170
+      old_tree old_grid oldgrid ${T_CELLS:-150}
       bb cells ${T_CELLS:-150} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
         --list-branch 1,0 ;;
     sweep)
       # the list's builds sweeping only the cells that reach a particle's ball, and in cells of h nested in the
       # grid's (--list-cells 2), against the tree before (old_sweep/: mkdir old_sweep && git archive 96487b5
       # sph_warp kernels | tar -x -C old_sweep here, not committed), 1e6 and 8e6, no build and a build every 5
-      ( cd old_sweep && PYTHONPATH=$PWD:/opt/devwarp T ${T_SWEEP:-150} python3 -m sph_warp bench --device cuda:0 \
-          --particle-order cells --no-profile --sizes 100 200 --rebuild-every 0,5 --baseline $B \
-          --json $out/c_oldsweep.json > $out/c_oldsweep.txt 2>&1 ); grep "^|" $out/c_oldsweep.txt | cut -c1-170
+      old_tree old_sweep oldsweep ${T_SWEEP:-150}
       bb sweep ${T_SWEEP:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
         --list-cells 1,2 ;;
     ncufill)
