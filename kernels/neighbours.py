@@ -257,33 +257,32 @@ def make_verlet_kernels(cfg, core):
     @wp.kernel(module=module)
     def cells_scatter(x: wp.array(dtype=vec3), inv: real, dims: wp.vec3i, gate: int,
                       cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
-                      ids: wp.array(dtype=wp.int32)):
+                      binned: wp.array(dtype=wp.int32)):
         """start[c] holds the end of cell c's range (the scan); each particle takes a slot below it, so that
-        start[c] ends as the range's first slot."""
+        start[c] ends as the range's first slot (binned: the ids by cell, in the atomics' order within a cell)."""
         i = wp.tid()
         if gated(cond, flag, gate):
             return
-        ids[wp.atomic_sub(start, point_cell(x[i], inv, dims), 1) - 1] = i
+        binned[wp.atomic_sub(start, point_cell(x[i], inv, dims), 1) - 1] = i
 
     @wp.kernel(module=module)
-    def cells_order(gate: int, cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32),
-                    start: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32)):
-        """The ids of cell c in ascending order (insertion sort: a cell holds some tens), as a stable sort by cell
-        leaves them: the order of the atomics does not reach the list."""
-        c = wp.tid()
+    def cells_order(x: wp.array(dtype=vec3), inv: real, dims: wp.vec3i, gate: int,
+                    cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
+                    binned: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32)):
+        """ids: each cell's ids in ascending order, as a stable sort by cell leaves them (the order of the atomics
+        does not reach the list). Particle i's slot is its cell's first plus the number of smaller ids binned in
+        its cell: a thread a particle, a cell of k particles costs k loads a thread, with no thread sorting a
+        whole cell."""
+        i = wp.tid()
         if gated(cond, flag, gate):
             return
+        c = point_cell(x[i], inv, dims)
         b = start[c]
-        e = start[c + 1]
-        for k in range(b + 1, e):
-            v = ids[k]
-            m = k - 1
-            while m >= b:
-                if ids[m] <= v:
-                    break
-                ids[m + 1] = ids[m]
-                m -= 1
-            ids[m + 1] = v
+        r = int(0)
+        for s in range(b, start[c + 1]):
+            if binned[s] < i:
+                r += 1
+        ids[b + r] = i
 
     @wp.kernel(module=module)
     def verlet_fill(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),

@@ -151,13 +151,14 @@ class CellList:
     With pipeline.list_cells = m > 1 the cells are m to an axis of each grid cell (cells of 2h / m), numbered
     grid cell by grid cell: the ids are then the grid's order refined within each grid cell, so the pair passes,
     which take their particles in this order, keep the grid order's locality, while a build's sweep scans fewer
-    candidates (about 0.53 of them with cells of h, counted in BENCHMARKS.md).
+    candidates (0.53 of them with cells of h, counted in BENCHMARKS.md).
 
     Built by kernels alone (zero, count, prefix sum in tiles, scatter, order within a cell): no sort and no
     allocation, so that a build can sit in a conditional node of the step's CUDA graph, which HashGrid's radix
     sort cannot; every launch is also gated on the device (cond[0], flag[gate]) like the list's own. The order
-    within a cell is an insertion sort by one thread a cell: some tens of particles a cell cost nothing, but
-    thousands in one cell (a collapse onto a point) make a build slow where a radix sort would not be."""
+    within a cell is a rank: each particle counts the smaller ids binned in its cell (a thread a particle), so a
+    cell of k particles costs k loads a thread; thousands in one cell (a collapse onto a point) make a build slow
+    where a radix sort would not be, though no longer by one thread sorting them all."""
 
     BLOCK = 256  # threads of a scan block
 
@@ -172,6 +173,7 @@ class CellList:
         self.inv = solver.real(float(npr(1.0) / npr(solver.cell) * npr(m)))
         with wp.ScopedDevice(solver.device):
             self.ids = wp.array(np.arange(max(self.n, 1), dtype=np.int32))  # (a valid order before any build)
+            self.binned = wp.zeros(max(self.n, 1), dtype=wp.int32)  # the ids by cell before their order
             self.ones = wp.ones(3, dtype=wp.int32)  # cond and flag of a build that is not gated
         self.resize(solver.grid_dims)
 
@@ -205,9 +207,10 @@ class CellList:
         for lv in range(len(self.levels) - 2, -1, -1):
             a = self.levels[lv]
             wp.launch(k.scan_add, dim=a.shape[0], inputs=[a, *g, self.levels[lv + 1]], device=dev)
-        wp.launch(k.cells_scatter, dim=n, inputs=[x, self.inv, self.dims, *g], outputs=[self.start, self.ids],
+        wp.launch(k.cells_scatter, dim=n, inputs=[x, self.inv, self.dims, *g], outputs=[self.start, self.binned],
                   device=dev)
-        wp.launch(k.cells_order, dim=self.cells, inputs=[*g, self.start, self.ids], device=dev)
+        wp.launch(k.cells_order, dim=n, inputs=[x, self.inv, self.dims, *g, self.start, self.binned],
+                  outputs=[self.ids], device=dev)
 
     def args(self):
         """The fill's and the count's arguments: 1 / cell [1/m], dims, start, ids."""

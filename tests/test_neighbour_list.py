@@ -119,13 +119,13 @@ def _with_pipeline(text, device, **knobs):
     return sim
 
 
-@pytest.mark.parametrize("dims,nest", [((7, 5, 3), 1), ((40, 30, 1), 1), ((130, 90, 100), 1), ((7, 5, 3), 2),
-                                       ((40, 30, 1), 2)],
-                         ids=["wrapped", "2d", "three_levels", "nested_wrapped", "nested_2d"])
+@pytest.mark.parametrize("dims,nest", [((7, 5, 3), 1), ((40, 30, 1), 1), ((130, 90, 100), 1), ((3, 2, 1), 1),
+                                       ((7, 5, 3), 2), ((40, 30, 1), 2)],
+                         ids=["wrapped", "2d", "three_levels", "crowded", "nested_wrapped", "nested_2d"])
 def test_the_list_cells_are_a_stable_sort_by_cell(dims, nest, device):
     """The list's own cells: ids sorted by HashGrid's periodic cell of each point (ascending within a cell) and
     start[c] the first of cell c, for points that wrap around a small grid (negative coordinates too), a 2D
-    grid, and 1.17e6 cells (a prefix sum over three levels of tiles). Nested (pipeline.list_cells = 2: cells of
+    grid, 1.17e6 cells (a prefix sum over three levels of tiles), and six cells of some 80 particles each. Nested (pipeline.list_cells = 2: cells of
     h, two to an axis of a grid cell, numbered grid cell by grid cell; the 3D mixed scene's cells), the ids are
     HashGrid's order refined: sorted by (grid cell, cell within it)."""
     sim = _with_pipeline(disc("list", 0.1) if nest == 1 else mixed("list", 0.1), device, list_cells=nest)
