@@ -325,13 +325,15 @@ def make_verlet_kernels(cfg, core):
                     if not whole_y:
                         gy = slab_gap(xi[1], cy, size, margin)
                     r2 = R * R - gy * gy - gz * gz
-                    if r2 >= real(0.0):
-                        a = xs
-                        b = xe
-                        if not whole_x:
-                            w = wp.sqrt(r2) + margin
-                            a = wp.max(xs, cell_coord((xi[0] - w) * inv))
-                            b = wp.min(xe, cell_coord((xi[0] + w) * inv))
+                    a = xs
+                    b = xe
+                    if r2 >= real(0.0) and not whole_x:
+                        w = wp.sqrt(r2) + margin
+                        a = wp.max(xs, cell_coord((xi[0] - w) * inv))
+                        b = wp.min(xe, cell_coord((xi[0] + w) * inv))
+                    # (a > b: no cell of the row reaches the ball, or a coordinate past cell_coord's range, 2e9 cells,
+                    # where it reads 0: a blown-up run, which the watchdog stops; nothing is read then)
+                    if r2 >= real(0.0) and a <= b:
                         if wp.static(nest == 1):
                             # a row's cells a..b follow each other in the hashing, so their ids are one range
                             # (two where the row wraps past the grid's edge): the same candidates in the same

@@ -367,10 +367,11 @@ def main(args):
 
         raise InputError("--list-branch", f"unknown {branches!r}; choose from 1 (a conditional node), 0 (gated kernels)")
     nests = [int(x) for x in str(getattr(args, "list_cells", "1")).split(",")]
-    if any(k not in (1, 2, 3, 4) for k in nests):
+    if any(k not in (1, 2, 4) for k in nests):
         from .errors import InputError
 
-        raise InputError("--list-cells", f"unknown {nests!r}; choose from 1 (cells of 2h), 2 (of h), 3, 4")
+        raise InputError("--list-cells", f"unknown {nests!r}; choose from 1 (cells of 2h), 2 (of h), 4 (of h/2): "
+                                         "powers of 2 nest exactly in the grid's cells")
     packs = [int(x) for x in str(getattr(args, "packed", "2")).split(",")]
     if any(k not in (0, 1, 2) for k in packs):
         from .errors import InputError

@@ -98,7 +98,7 @@ def _parser():
                         "kernels (0); comma-separated for both")
     b.add_argument("--list-cells", default="1", metavar="M[,M]",
                    help="the neighbour list's builds bin the particles in M cells an axis of each grid cell of 2h "
-                        "(1, default; 2: cells of h, fewer candidates a build); comma-separated for several")
+                        "(1, default; 2: cells of h, fewer candidates a build; 4); comma-separated for several")
     b.add_argument("--frame-every", type=int, default=100, metavar="K",
                    help="steps between the frame copies whose slowdown is measured (default 100)")
 

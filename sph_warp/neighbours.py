@@ -151,7 +151,8 @@ class CellList:
     With pipeline.list_cells = m > 1 the cells are m to an axis of each grid cell (cells of 2h / m), numbered
     grid cell by grid cell: the ids are then the grid's order refined within each grid cell, so the pair passes,
     which take their particles in this order, keep the grid order's locality, while a build's sweep scans fewer
-    candidates (0.53 of them with cells of h, counted in BENCHMARKS.md).
+    candidates (0.53 of them with cells of h, counted in BENCHMARKS.md). Their m^d times the grid's cells (4 B a
+    cell) are not in the list's memory estimate (pipeline `_list_fits`): m is a bench knob, 1 in the solver.
 
     Built by kernels alone (zero, count, prefix sum in tiles, scatter, order within a cell): no sort and no
     allocation, so that a build can sit in a conditional node of the step's CUDA graph, which HashGrid's radix
@@ -168,6 +169,8 @@ class CellList:
         self.n = solver.model.n
         npr = np.float32 if solver.real is wp.float32 else np.float64
         m = int(solver.pipeline.list_cells)
+        if m not in (1, 2, 4):  # (another factor would not nest: floor(x m / cell) // m is not always the grid cell)
+            raise ValueError(f"pipeline.list_cells = {m}: 1, 2 or 4 build cells a grid cell along an axis")
         self.nest = (m, m, m if solver.model.dim == 3 else 1)  # build cells per grid cell along each axis
         # 1 / cell [1/m], rounded as HashGrid rounds it (times m: a power of 2 nests the cells exactly)
         self.inv = solver.real(float(npr(1.0) / npr(solver.cell) * npr(m)))
@@ -180,9 +183,14 @@ class CellList:
     def resize(self, dims):
         """Cells of a grid of dims = (nx, ny, nz) grid cells (each nested ones to an axis); the scan's levels: the
         tiles' totals, then theirs."""
+        if self.nest[0] > 1 and self.solver.model.dim == 2 and int(dims[2]) != 1:  # (the nested numbering has
+            raise ValueError(f"a 2D model's nested cells are one layer deep, not {int(dims[2])}")  # no z in 2D)
         dims = [int(d) * m for d, m in zip(dims, self.nest)]
-        self.dims = wp.vec3i(*dims)
         cells = dims[0] * dims[1] * dims[2]
+        if cells + 1 > 2**31 - 1:  # (cell indices and the scan's values are int32; the grid's own cap keeps
+            raise ValueError(     # list_cells = 1 under it)
+                f"{cells} build cells ({dims}) pass int32: set pipeline.list_cells = 1 for this model")
+        self.dims = wp.vec3i(*dims)
         self.cells = cells
         with wp.ScopedDevice(self.solver.device):
             self.start = wp.zeros(cells + 1, dtype=wp.int32)

@@ -152,7 +152,7 @@ class Pipeline:
     failure: bool = False  # some material has a Johnson-Cook failure strain or spall = "fail" (damage)
     av_switch: bool = False  # artificial_viscosity.switch = "balsara"
     neighbour_list: bool = False  # simulation.neighbours = "list": updated-Lagrangian pairs from a Verlet list
-    list_cells: int = 1  # the list's build cells per grid cell (2h) along an axis: 2 bins in cells of h (knob)
+    list_cells: int = 1  # the list's build cells per grid cell (2h) along an axis, 1, 2 (cells of h) or 4 (knob)
     packed_gather: int = 2  # the pair passes read a neighbour's values packed: 2 in columns, 1 in records, 0 not
     prefetch_pairs: int = 1  # pair loops load the next pair's index (1) or index and position (2) early (knob)
     block_dim: int = 0  # threads a block of the updated-Lagrangian pair passes on CUDA, 0 for Warp's 256 (knob)

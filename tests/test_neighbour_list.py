@@ -217,6 +217,30 @@ def test_a_build_on_a_few_cells_that_wrap_holds_every_pair(scene, nest, dims, de
     _assert_complete(vl, device)
 
 
+@pytest.mark.parametrize("cells", [-2.0e9 - 0.3, 2.0e9 + 0.3, -1.99999e9])
+def test_a_particle_flown_past_the_cells_range_does_not_break_a_build(cells, device):
+    """A particle some 2e9 cells from the origin (a blown-up run before the watchdog stops it; the cells' range
+    ends there) reads no cell outside the grid: the build counts the other particles' pairs as before and none
+    for it."""
+    sim = Simulation(parse_case(disc("list", 0.1), "list.toml"), device=device)
+    sv = sim.solver
+    sv.initialize()
+    vl = sv.verlet
+    vl._count()
+    ref = vl.counts.numpy().copy()
+    x = sv.state.x.numpy()
+    far = int(np.argmin(ref))  # a particle at the rim: its pairs are the fewest
+    x[far, 0] = cells / float(vl.cells.inv)
+    sv.state.x.assign(x)
+    vl._count()
+    got = vl.counts.numpy()
+    assert got[far] == 0
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    within = (d2 < vl.radius**2).sum(1) - 1
+    np.testing.assert_array_equal(np.delete(got, far), np.delete(within, far))
+    assert (np.delete(ref, far) - np.delete(got, far)).max() == 1  # its neighbours lost it, and only it
+
+
 def test_list_holds_every_pair_within_its_radius(device):
     sim, _ = _run(disc("list", 0.1), device, 8.0e-6)
     _assert_complete(sim.solver.verlet, device)
