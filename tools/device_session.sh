@@ -68,7 +68,11 @@
 #   cut to the ball and rows as one range, the 5e7 total-Lagrangian head with the reference cells): on an H100 the
 #   sweep against the tree before (lease_c.sh sweep, old_sweep/ from 96487b5), the list tests on cuda:0 with the row
 #   ranges (TESTS_K='without_skin or wrap_holds or cells_of_h or stable_sort' lease_c.sh tests), Nsight on the fill
-#   (lease_c.sh ncufill), the largest N (LARGE_N=620 lease_c.sh largest), the bench at 5e7 (lease_c.sh big)
+#   (lease_c.sh ncufill), the largest N (LARGE_N=620 lease_c.sh largest), the bench at 5e7 (lease_c.sh big).
+#   Of these the H100 lease ran sweep, tests and largest (620^3 steps; docs/gpu_runs/2026-12-24f_h100) and the H200
+#   ncufill. Next: the order by rank against the insertion sort (old_sweep/ from 263e4bf, lease_c.sh sweep), the
+#   bench at 5e7 on an H100 (lease_c.sh big), the largest N past 620^3 (LARGE_N=680, about 3.1e8 particles), a
+#   sweep that a warp's lanes share (Nsight: 17 of 32 lanes active in the fill) once built
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the
