@@ -367,7 +367,9 @@ def main(args):
 
         raise InputError("--list-branch", f"unknown {branches!r}; choose from 1 (a conditional node), 0 (gated kernels)")
     nests = [int(x) for x in str(getattr(args, "list_cells", "1")).split(",")]
-    if any(k not in (1, 2, 4) for k in nests):
+    from .neighbours import LIST_CELLS
+
+    if any(k not in LIST_CELLS for k in nests):
         from .errors import InputError
 
         raise InputError("--list-cells", f"unknown {nests!r}; choose from 1 (cells of 2h), 2 (of h), 4 (of h/2): "

@@ -142,6 +142,11 @@ def rows_fit(device, n, width, held=0):
     return free is None or 4 * width * n <= ROWS_MEMORY_SHARE * (free + held)
 
 
+# the list's build cells a grid cell along an axis (pipeline.list_cells): powers of 2 alone nest exactly, since only
+# for them floor(x m / cell) // m is always the grid cell floor(x / cell)
+LIST_CELLS = (1, 2, 4)
+
+
 class CellList:
     """The Verlet list's particles binned by cell (kernels/neighbours.py `make_verlet_kernels`): cells of width
     `cell` [m] on the solver's periodic grid of `dims` cells, hashed as Warp's HashGrid hashes them; `ids` holds
@@ -169,7 +174,7 @@ class CellList:
         self.n = solver.model.n
         npr = np.float32 if solver.real is wp.float32 else np.float64
         m = int(solver.pipeline.list_cells)
-        if m not in (1, 2, 4):  # (another factor would not nest: floor(x m / cell) // m is not always the grid cell)
+        if m not in LIST_CELLS:
             raise ValueError(f"pipeline.list_cells = {m}: 1, 2 or 4 build cells a grid cell along an axis")
         self.nest = (m, m, m if solver.model.dim == 3 else 1)  # build cells per grid cell along each axis
         # 1 / cell [1/m], rounded as HashGrid rounds it (times m: a power of 2 nests the cells exactly)
