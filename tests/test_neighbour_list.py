@@ -41,11 +41,16 @@ normal = [0.0, 1.0]
 from test_particle_order import CASE as MIXED  # noqa: E402
 
 
+def _fields(sim):
+    """The run's state fields (copies), by name."""
+    st = sim.solver.state
+    return {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+
+
 def _run(text, device, t_end):
     sim = Simulation(parse_case(text, "list.toml"), device=device)
     sim.solver.advance(t_end)
-    st = sim.solver.state
-    return sim, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+    return sim, _fields(sim)
 
 
 def disc(neighbours="list", skin=0.1):
@@ -96,8 +101,7 @@ def test_builds_in_a_branch_or_gated_in_their_kernels_are_the_same_run(device):
         sim = Simulation(parse_case(disc("list", 0.1), "list.toml"), device=device)
         sim.solver.verlet.conditional = conditional
         sim.solver.advance(1.2e-5)
-        st = sim.solver.state
-        return sim, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+        return sim, _fields(sim)
 
     a, ra = run(True)
     b, rb = run(False)
@@ -165,8 +169,7 @@ def test_a_list_built_in_cells_of_h_holds_the_same_pairs(scene, t_end, device):
     def run(nest):
         sim = _with_pipeline(scene("list"), device, list_cells=nest)
         sim.solver.advance(t_end)
-        st = sim.solver.state
-        return sim, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+        return sim, _fields(sim)
 
     a, ref = run(1)
     b, got = run(2)
@@ -358,17 +361,10 @@ def test_packed_neighbour_records_give_the_same_bits(scene, t_end, switch, packe
     strain-rate pass then reading x, v and m from the columns too), with the same arithmetic, so the run is the
     unpacked run bit for bit on the CPU (list and grid). On CUDA the compiler may fuse the same arithmetic into
     other multiply-adds where the loads differ (an H100 gave records 2e-14 apart in fp64): there, to round-off."""
-    import dataclasses
-
-    from sph_warp.solver import Solver, SolverSettings
-
     def run(text, packed):
-        sim = Simulation(parse_case(text, "packed.toml"), device=device)
-        sim.pipeline = dataclasses.replace(sim.pipeline, packed_gather=packed)
-        sim.solver = Solver(sim.model, sim.state, sim.pipeline, SolverSettings(sim.case))
+        sim = _with_pipeline(text, device, packed_gather=packed)
         sim.solver.advance(t_end)
-        st = sim.solver.state
-        return sim.solver, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+        return sim.solver, _fields(sim)
 
     for source in ("list", "grid"):
         text = scene(source)
@@ -396,17 +392,10 @@ def test_prefetched_pairs_give_the_same_bits(scene, t_end, packed, prefetch, dev
     """pipeline.prefetch_pairs: the list's pair loops load the next pair's index (1), or its index and position (2),
     before computing the current pair. Only the loads move, so the run is the one without prefetch bit for bit on
     the CPU; on CUDA to round-off (the compiler may fuse the arithmetic differently around other loads)."""
-    import dataclasses
-
-    from sph_warp.solver import Solver, SolverSettings
-
     def run(prefetch):
-        sim = Simulation(parse_case(scene("list"), "prefetch.toml"), device=device)
-        sim.pipeline = dataclasses.replace(sim.pipeline, packed_gather=packed, prefetch_pairs=prefetch)
-        sim.solver = Solver(sim.model, sim.state, sim.pipeline, SolverSettings(sim.case))
+        sim = _with_pipeline(scene("list"), device, packed_gather=packed, prefetch_pairs=prefetch)
         sim.solver.advance(t_end)
-        st = sim.solver.state
-        return sim.solver, {k: getattr(st, k).numpy().copy() for k in ("x", "v", "rho", "p", "s", "e")}
+        return sim.solver, _fields(sim)
 
     solver0, ref = run(0)
     solver, got = run(prefetch)
