@@ -81,10 +81,11 @@ def make_verlet_kernels(cfg, core):
     order of these cells at the last build (core `particle_at`).
 
     One step launches, all gated on the step's cond[0] and on a flag:
-      verlet_check   flag[0] = 1 if some |x_i - x_b_i|^2 > half_skin2 [m^2] (x_b: positions at the last build)
-      (the cells)    gate flag[0]: the particles binned at x
-      verlet_fill    gate flag[0]: the pairs of i within R_list = (1 + skin) 2h [m] in the grid's query order,
-                     x_b = x; a particle with more than w sets flag[2] = 1 (the list is full)
+      verlet_check   flag[0] = 1 if some |x_i - xc_t|^2 > half_skin2 [m^2] (i = ids[t]; xc: the positions of
+                     the last build in the cells' order)
+      (the cells)    gate flag[0]: the particles binned at x (ids, xc)
+      verlet_fill    gate flag[0]: the pairs of i within R_list = (1 + skin) 2h [m] in the grid's query order; a
+                     particle with more than w sets flag[2] = 1 (the list is full)
       verlet_done    gate flag[0]: a build that fitted clears flag[0] and counts itself in flag[1]
     and, gated on flag[2], the same fill at the support radius R = 2h alone: a list exact for this step only,
     which fits unless the pairs within 2h outgrew the width (the watchdog then stops the run,
@@ -103,32 +104,32 @@ def make_verlet_kernels(cfg, core):
     unit = 2.0**-23 if real == wp.float32 else 2.0**-52  # the relative rounding unit of a coordinate
 
     @wp.func(module=module)
-    def listed(x: wp.array(dtype=vec3), xi: vec3, R: real, is_total: wp.array(dtype=wp.int32),
-               group: wp.array(dtype=wp.int32), i: int, j: int) -> bool:
-        """The pair (i, j) enters the updated-Lagrangian sums (the passes test it again) and lies within R [m]."""
-        ok = j != i
+    def listed(is_total: wp.array(dtype=wp.int32), group: wp.array(dtype=wp.int32), i: int, j: int) -> bool:
+        """The pair (i, j), within the list's radius, enters the updated-Lagrangian sums (the passes test it
+        again): j an updated-Lagrangian particle of i's bond group."""
+        ok = True
         if wp.static(mixed):
-            ok = ok and is_total[j] == 0
+            ok = is_total[j] == 0
         if wp.static(separate):
             ok = ok and group[j] == group[i]
-        if ok:
-            d = xi - x[j]
-            ok = wp.dot(d, d) < R * R
         return ok
 
     @wp.func(module=module)
-    def sweep(x: wp.array(dtype=vec3), xi: vec3, R: real, is_total: wp.array(dtype=wp.int32),
-              group: wp.array(dtype=wp.int32), i: int, ids: wp.array(dtype=wp.int32), b: int, e: int, width: int,
-              nbr: wp.array2d(dtype=wp.int32), k0: int) -> int:
-        """Particle i's pairs among the ids b..e-1 into its row (the first `width`), after the k0 found so far;
-        returns the count."""
+    def sweep(xc: wp.array(dtype=vec3), xi: vec3, R: real, is_total: wp.array(dtype=wp.int32),
+              group: wp.array(dtype=wp.int32), i: int, t: int, ids: wp.array(dtype=wp.int32), b: int, e: int,
+              width: int, nbr: wp.array2d(dtype=wp.int32), k0: int) -> int:
+        """Particle i's (slot t's) pairs among the slots b..e-1 into its row (the first `width`), after the k0
+        found so far; returns the count. The candidates' positions are read in slot order (xc, written with the
+        cells), and a candidate's id only for a pair within R: no indirect load a candidate."""
         k = k0
         for s in range(b, e):
-            j = ids[s]
-            if listed(x, xi, R, is_total, group, i, j):
-                if k < width:
-                    nbr[k, i] = j
-                k += 1
+            d = xi - xc[s]
+            if wp.dot(d, d) < R * R and s != t:
+                j = ids[s]
+                if listed(is_total, group, i, j):
+                    if k < width:
+                        nbr[k, i] = j
+                    k += 1
         return k
 
     @wp.func(module=module)
@@ -138,15 +139,16 @@ def make_verlet_kernels(cfg, core):
         return True
 
     @wp.kernel(module=module)
-    def verlet_check(x: wp.array(dtype=vec3), x_b: wp.array(dtype=vec3), half_skin2: real,
-                     is_total: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32),
+    def verlet_check(x: wp.array(dtype=vec3), ids: wp.array(dtype=wp.int32), xc: wp.array(dtype=vec3),
+                     half_skin2: real, is_total: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32),
                      flag: wp.array(dtype=wp.int32)):
-        i = wp.tid()
+        t = wp.tid()
         if cond[0] == 0 or flag[0] != 0:
             return
+        i = ids[t]
         if not centre(is_total, i):
             return
-        d = x[i] - x_b[i]
+        d = x[i] - xc[t]
         if wp.dot(d, d) > half_skin2:
             flag[0] = 1
 
@@ -268,28 +270,31 @@ def make_verlet_kernels(cfg, core):
     @wp.kernel(module=module)
     def cells_order(x: wp.array(dtype=vec3), inv: real, dims: wp.vec3i, gate: int,
                     cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
-                    binned: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32)):
+                    binned: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32), xc: wp.array(dtype=vec3)):
         """ids: each cell's ids in ascending order, as a stable sort by cell leaves them (the order of the atomics
         does not reach the list). Particle i's slot is its cell's first plus the number of smaller ids binned in
         its cell: a thread a particle, a cell of k particles costs k loads a thread, with no thread sorting a
-        whole cell."""
+        whole cell. xc: the positions in the same order (the fill's candidates, and the positions of the last
+        build that verlet_check measures the motion from)."""
         i = wp.tid()
         if gated(cond, flag, gate):
             return
-        c = point_cell(x[i], inv, dims)
+        xi = x[i]
+        c = point_cell(xi, inv, dims)
         b = start[c]
         r = int(0)
         for s in range(b, start[c + 1]):
             if binned[s] < i:
                 r += 1
         ids[b + r] = i
+        xc[b + r] = xi
 
     @wp.kernel(module=module)
-    def verlet_fill(x: wp.array(dtype=vec3), R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
-                    ids: wp.array(dtype=wp.int32), is_total: wp.array(dtype=wp.int32),
+    def verlet_fill(R: real, inv: real, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
+                    ids: wp.array(dtype=wp.int32), xc: wp.array(dtype=vec3), is_total: wp.array(dtype=wp.int32),
                     group: wp.array(dtype=wp.int32), width: int, gate: int, cond: wp.array(dtype=wp.int32),
                     flag: wp.array(dtype=wp.int32), count_only: int, nbr: wp.array2d(dtype=wp.int32),
-                    counts: wp.array(dtype=wp.int32), x_b: wp.array(dtype=vec3), istate: wp.array(dtype=wp.int32),
+                    counts: wp.array(dtype=wp.int32), istate: wp.array(dtype=wp.int32),
                     trip_ids: wp.array(dtype=wp.int32)):
         """The rows of the pairs within R [m] (at most width a particle); with count_only, counts[i] = all of
         particle i's pairs and nothing else written (the host's sizing: width 0)."""
@@ -297,7 +302,7 @@ def make_verlet_kernels(cfg, core):
         if gated(cond, flag, gate):
             return
         i = ids[t]
-        xi = x[i]
+        xi = xc[t]
         k = int(0)
         if centre(is_total, i):
             xs = cell_coord((xi[0] - R) * inv)
@@ -341,15 +346,16 @@ def make_verlet_kernels(cfg, core):
                             row = cell_index(dims, 0, cy, cz)
                             wa = wrap(a, dims[0])
                             wb = wa + b - a
-                            k = sweep(x, xi, R, is_total, group, i, ids, start[row + wa],
+                            k = sweep(xc, xi, R, is_total, group, i, t, ids, start[row + wa],
                                       start[row + wp.min(wb, dims[0] - 1) + 1], width, nbr, k)
                             if wb >= dims[0]:
-                                k = sweep(x, xi, R, is_total, group, i, ids, start[row],
+                                k = sweep(xc, xi, R, is_total, group, i, t, ids, start[row],
                                           start[row + wb - dims[0] + 1], width, nbr, k)
                         else:
                             for cx in range(a, b + 1):
                                 c = cell_index(dims, cx, cy, cz)
-                                k = sweep(x, xi, R, is_total, group, i, ids, start[c], start[c + 1], width, nbr, k)
+                                k = sweep(xc, xi, R, is_total, group, i, t, ids, start[c], start[c + 1], width,
+                                          nbr, k)
         if count_only != 0:
             counts[i] = k
             return
@@ -360,7 +366,6 @@ def make_verlet_kernels(cfg, core):
                 report(istate, trip_ids, TRIP.NEIGHBOUR_LIST, i)
             k = width  # (the passes read no further than the row holds)
         counts[i] = k
-        x_b[i] = xi
 
     @wp.kernel(module=module)
     def verlet_done(gate: int, cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32),

@@ -182,6 +182,7 @@ class CellList:
         with wp.ScopedDevice(solver.device):
             self.ids = wp.array(np.arange(max(self.n, 1), dtype=np.int32))  # (a valid order before any build)
             self.binned = wp.zeros(max(self.n, 1), dtype=wp.int32)  # the ids by cell before their order
+            self.xc = wp.zeros(max(self.n, 1), dtype=solver.k.vec3)  # the positions at the build, in ids' order
             self.ones = wp.ones(3, dtype=wp.int32)  # cond and flag of a build that is not gated
         self.resize(solver.grid_dims)
 
@@ -223,11 +224,11 @@ class CellList:
         wp.launch(k.cells_scatter, dim=n, inputs=[x, self.inv, self.dims, *g], outputs=[self.start, self.binned],
                   device=dev)
         wp.launch(k.cells_order, dim=n, inputs=[x, self.inv, self.dims, *g, self.start, self.binned],
-                  outputs=[self.ids], device=dev)
+                  outputs=[self.ids, self.xc], device=dev)
 
     def args(self):
-        """The fill's and the count's arguments: 1 / cell [1/m], dims, start, ids."""
-        return [self.inv, self.dims, self.start, self.ids]
+        """The fill's and the count's arguments: 1 / cell [1/m], dims, start, ids, xc [m]."""
+        return [self.inv, self.dims, self.start, self.ids, self.xc]
 
 
 class VerletList:
@@ -256,7 +257,6 @@ class VerletList:
         self._real = solver.real
         with wp.ScopedDevice(solver.device):
             self.counts = wp.zeros(n, dtype=wp.int32)
-            self.x_b = wp.zeros(n, dtype=solver.k.vec3)
             self.flag = wp.array([1, 0, 0], dtype=wp.int32)  # [build in this step, builds so far, list full]
             self.nbr = wp.zeros((1, 1), dtype=wp.int32)
         self.width = 0
@@ -327,9 +327,8 @@ class VerletList:
         ones = self.cells.ones
         # width 0, not gated (gate 0 of the always-set `ones`), count_only: nothing but counts is written
         wp.launch(self.k.verlet_fill, dim=self.n,
-                  inputs=[sv.state.x, self._real(self.radius), *self.cells.args(), m.is_total, m.group, 0, 0, ones,
-                          ones, 1],
-                  outputs=[self.nbr, self.counts, self.x_b, sv.istate, sv.trip_ids], device=sv.device)
+                  inputs=[self._real(self.radius), *self.cells.args(), m.is_total, m.group, 0, 0, ones, ones, 1],
+                  outputs=[self.nbr, self.counts, sv.istate, sv.trip_ids], device=sv.device)
         self.invalidate()
 
     def allocate(self):
@@ -344,7 +343,8 @@ class VerletList:
             wp.launch(self.k.verlet_force, dim=1, inputs=[sv.istate, int(self.force_every), sv.cond, self.flag],
                       device=sv.device)
         wp.launch(self.k.verlet_check, dim=self.n,
-                  inputs=[sv.state.x, self.x_b, self._real(self.half_skin2), sv.model.is_total, sv.cond, self.flag],
+                  inputs=[sv.state.x, self.cells.ids, self.cells.xc, self._real(self.half_skin2), sv.model.is_total,
+                          sv.cond, self.flag],
                   device=sv.device)
         if self.conditional and (sv.device.is_cpu or sv.device.is_capturing):
             wp.capture_if(self.flag, on_true=self._build, x=sv.state.x)
@@ -359,9 +359,9 @@ class VerletList:
         self.cells.build(x, sv.cond, self.flag, 0)
         for gate, radius in ((0, self.radius), (2, self.support)):
             wp.launch(self.k.verlet_fill, dim=self.n,
-                      inputs=[x, self._real(radius), *self.cells.args(), m.is_total, m.group, self.width, gate,
+                      inputs=[self._real(radius), *self.cells.args(), m.is_total, m.group, self.width, gate,
                               sv.cond, self.flag, 0],
-                      outputs=[self.nbr, self.counts, self.x_b, sv.istate, sv.trip_ids], device=sv.device)
+                      outputs=[self.nbr, self.counts, sv.istate, sv.trip_ids], device=sv.device)
             wp.launch(self.k.verlet_done, dim=1, inputs=[gate, sv.cond, self.flag], outputs=[sv.istate],
                       device=sv.device)
 
@@ -389,8 +389,15 @@ class VerletList:
 
     def checkpoint_arrays(self):
         """The list as it is (rows, room, build positions, flags): a restart continues with the same list."""
-        return {"x_b": self.x_b.numpy(), "flag": self.flag.numpy(), "counts": self.counts.numpy(),
+        return {"x_b": self.positions_at_build(), "flag": self.flag.numpy(), "counts": self.counts.numpy(),
                 "nbr": self.nbr.numpy()}
+
+    def positions_at_build(self):
+        """The particles' positions [m] at the last build, in the particles' order (NumPy, shape (n, 3))."""
+        xc = self.cells.xc.numpy()[:self.n]
+        x_b = np.empty_like(xc)
+        x_b[self.cells.ids.numpy()[:self.n]] = xc
+        return x_b
 
     def restore_arrays(self, arrays):
         """Continue with the checkpointed list (and the passes' particle order binned again at its build
@@ -405,6 +412,6 @@ class VerletList:
         self._allocate(0, width=int(nbr.shape[0]))
         self.nbr.assign(nbr)
         self.counts.assign(arrays["counts"])
-        self.x_b.assign(arrays["x_b"])
         self.flag.assign(arrays["flag"])
-        self.cells.build(self.x_b)  # the passes' particle order, as the last build left it
+        # the passes' particle order and the build positions, binned again as the last build left them
+        self.cells.build(wp.array(arrays["x_b"], dtype=self.solver.k.vec3, device=self.solver.device))

@@ -183,7 +183,7 @@ def test_a_list_built_in_cells_of_h_holds_the_same_pairs(scene, t_end, device):
 def _assert_complete(vl, device):
     """The list holds, for each particle, exactly the others within R_list of its positions at the last build (of
     an updated-Lagrangian particle, the updated-Lagrangian others of its bond group)."""
-    x_b = vl.x_b.numpy()
+    x_b = vl.positions_at_build()
     counts, nbr = vl.counts.numpy(), vl.nbr.numpy()  # the k-th pair of i at nbr[k, i]
     assert nbr.shape == (vl.width, vl.n)
     d2 = ((x_b[:, None, :] - x_b[None, :, :]) ** 2).sum(-1)
