@@ -16,6 +16,7 @@ the naive port at the same N in the same process and reports the ratio (naive ti
 printed last; `--json` keeps every row.
 """
 
+import gc
 import json
 import os
 import time
@@ -187,11 +188,6 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         out["tl_pairs"] = sim.pipeline.tl_pairs  # (a model past the stored list's reach takes the grid)
         out["tl_sweep"] = tl_sweep
         out["pairs_per_particle"] = s.total.n_pairs / sim.model.n
-    if count_neighbours or profile:
-        counts = neighbour_counts(x, 2.0 * sim.model.h, dim=3, device=sim.device, precision="f32")
-        out["neighbours_per_particle"] = float(counts.mean())
-        # two neighbour passes a step in every formulation (strain rate and momentum; deformation and momentum)
-        out["pair_evaluations_per_s"] = 2.0 * sim.model.n * out["neighbours_per_particle"] / dt
     if profile:
         from .profile import copy_bandwidth, device_bytes, stage_times, traffic_floor
 
@@ -208,8 +204,19 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         out["frame_slowdown"] = _frame_slowdown(sim, frame_every)
         out["frame_write_slowdown"] = _frame_slowdown(sim, frame_every, "background")
         out["frame_write_sync_slowdown"] = _frame_slowdown(sim, frame_every, "synchronous")
+    h, n, device = sim.model.h, sim.model.n, sim.device
+    # the model's device memory released before the neighbour count and the naive port allocate theirs: the
+    # largest N is the one the run itself fits, and the port gets the card the model had
+    del s, st, sim
+    gc.collect()
+    if count_neighbours or profile:
+        counts = neighbour_counts(x, 2.0 * h, dim=3, device=device, precision="f32")
+        out["neighbours_per_particle"] = float(counts.mean())
+        # two neighbour passes a step in every formulation (strain rate and momentum; deformation and momentum)
+        out["pair_evaluations_per_s"] = 2.0 * n * out["neighbours_per_particle"] / dt
+        del counts
     if baseline is not None:
-        n_naive, t_naive = baseline.run(n1, sim.device, steps=steps, warm=warm)
+        n_naive, t_naive = baseline.run(n1, device, steps=steps, warm=warm)
         out["naive_ms_per_step"] = t_naive * 1e3
         out["naive_N"] = n_naive
         out["ratio_to_naive"] = t_naive / dt
