@@ -29,6 +29,9 @@
 #   bash tools/lease_c.sh cells      the list's own cells (no hash grid between builds) against old_grid/ (bf2f9f4)
 #   bash tools/lease_c.sh sweep      the builds' sweep cut to the ball, and in cells of h, against old_sweep/ (96487b5)
 #   bash tools/lease_c.sh ncufill    Nsight Compute on the list's fill (a build every step, 1e6)
+#   bash tools/lease_c.sh trees      the updated-Lagrangian rows (1e6, 8e6, no build and a build every 5) of each tree
+#                                    of TREES (folders beside this one, git archive REV sph_warp kernels, not committed),
+#                                    then this tree's, in one command
 #   (head_ul takes HEAD_NB=grid|list: the scale run's updated-Lagrangian pairs, default the case's; head_tl takes
 #   HEAD_TLP=stored|grid, its total-Lagrangian pairs)
 set -u
@@ -109,6 +112,9 @@ for part in "$@"; do
       old_tree old_sweep oldsweep ${T_SWEEP:-150}
       bb sweep ${T_SWEEP:-200} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 \
         --list-cells 1,2 ;;
+    trees)
+      for d in ${TREES:-old_sweep}; do old_tree $d $d ${T_TREE:-150}; done
+      bb trees ${T_TREE:-150} --baseline $B --sizes 100 200 --formulation updated_lagrangian --rebuild-every 0,5 ;;
     ncufill)
       # Nsight Compute on the list's fill, a build in every step (1e6, cells): duration, occupancy, stalls
       OUT=$out/ncu_fill NCU_FORMS=updated_lagrangian NCU_KERNELS=verlet_fill NCU_SKIP=${NCU_SKIP:-4} NCU_COUNT=4 \
