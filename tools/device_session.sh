@@ -73,6 +73,11 @@
 #   ncufill. Next: the order by rank against the insertion sort (old_sweep/ from 263e4bf, lease_c.sh sweep), the
 #   bench at 5e7 on an H100 (lease_c.sh big), the largest N past 620^3 (LARGE_N=680, about 3.1e8 particles), a
 #   sweep that a warp's lanes share (Nsight: 17 of 32 lanes active in the fill) once built
+# Next (after the 2026-12-24 seventh-session H100 leases, docs/gpu_runs/2026-12-24g_h100: big, the order by rank and
+#   the positions in the cells' order timed with lease_c.sh trees, the largest N to 700^3): Nsight on the fill with
+#   its positions in the cells' order (lease_c.sh ncufill: registers, lanes active), the 5e7 total-Lagrangian head
+#   with the reference cells on an H100 (HEAD_TLP=grid lease_c.sh head_tl; measured on an H200 only), the largest N
+#   between 700^3 and 720^3 (LARGE_N=710), the whole list test file on cuda:0 (lease_c.sh tests)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the
