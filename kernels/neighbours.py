@@ -81,9 +81,13 @@ def make_verlet_kernels(cfg, core):
     order of these cells at the last build (core `particle_at`).
 
     One step launches, all gated on the step's cond[0] and on a flag:
-      verlet_check   flag[0] = 1 if some |x_i - xc_t|^2 > half_skin2 [m^2] (i = ids[t]; xc: the positions of
-                     the last build in the cells' order)
+      verlet_check   moved: whether some particle of a bond group has moved by more than half the skin since
+                     the last build (|x_i - xc_t|^2 > half_skin2 [m^2]; i = ids[t], xc: the positions of the last
+                     build in the cells' order), and whether one has relative to the group's reference particle
+      verlet_decide  flag[0] = 1 if in some group both have (a body flying as a whole rebuilds for its
+                     deformation only)
       (the cells)    gate flag[0]: the particles binned at x (ids, xc)
+      verlet_ref     gate flag[0]: the reference particles' positions at the build
       verlet_fill    gate flag[0]: the pairs of i within R_list = (1 + skin) 2h [m] in the grid's query order; a
                      particle with more than w sets flag[2] = 1 (the list is full)
       verlet_done    gate flag[0]: a build that fitted clears flag[0] and counts itself in flag[1]
@@ -140,17 +144,46 @@ def make_verlet_kernels(cfg, core):
 
     @wp.kernel(module=module)
     def verlet_check(x: wp.array(dtype=vec3), ids: wp.array(dtype=wp.int32), xc: wp.array(dtype=vec3),
+                     ref: wp.array(dtype=wp.int32), ref_b: wp.array(dtype=vec3), group: wp.array(dtype=wp.int32),
                      half_skin2: real, is_total: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32),
-                     flag: wp.array(dtype=wp.int32)):
+                     flag: wp.array(dtype=wp.int32), moved: wp.array(dtype=wp.int32)):
+        """The motion since the last build, two ways for each bond group g (`verlet_decide` doc): moved[2g] = 1 if
+        a particle of g moved more than half the skin, moved[2g + 1] = 1 if one moved more than half the skin
+        relative to the group's reference particle ref[g] (ref_b: its position at the build)."""
         t = wp.tid()
         if cond[0] == 0 or flag[0] != 0:
             return
         i = ids[t]
         if not centre(is_total, i):
             return
+        g = int(0)
+        if wp.static(separate):
+            g = group[i]
         d = x[i] - xc[t]
         if wp.dot(d, d) > half_skin2:
-            flag[0] = 1
+            moved[2 * g] = 1
+        r = ref[g]
+        e = d - (x[r] - ref_b[g])
+        if wp.dot(e, e) > half_skin2:
+            moved[2 * g + 1] = 1
+
+    @wp.kernel(module=module)
+    def verlet_decide(groups: int, cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32),
+                      moved: wp.array(dtype=wp.int32)):
+        """flag[0] = 1 (a build in this step) if in some bond group both of verlet_check's measures passed half the
+        skin; moved cleared. A pair of one group (the only pairs the list holds) is missing from the list only if
+        its two particles' displacements d_i, d_j since the build differ by more than the skin, |d_i - d_j| >
+        skin 2h; and |d_i - d_j| <= |d_i - u| + |d_j - u| for any one vector u. So the list holds every pair within
+        2h while, for either u = 0 or u = the group's reference particle's displacement, no particle of the
+        group has moved more than skin h from u (Verlet 1967's criterion is u = 0 alone). A body that flies or
+        turns as a whole then rebuilds for its deformation, not for its flight."""
+        if cond[0] == 0:
+            return
+        for g in range(groups):
+            if moved[2 * g] != 0 and moved[2 * g + 1] != 0:
+                flag[0] = 1
+            moved[2 * g] = 0
+            moved[2 * g + 1] = 0
 
     @wp.kernel(module=module)
     def verlet_force(istate: wp.array(dtype=wp.int32), every: int, cond: wp.array(dtype=wp.int32),
@@ -216,6 +249,15 @@ def make_verlet_kernels(cfg, core):
     @wp.func(module=module)
     def gated(cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), gate: int) -> bool:
         return cond[0] == 0 or flag[gate] == 0
+
+    @wp.kernel(module=module)
+    def verlet_ref(x: wp.array(dtype=vec3), ref: wp.array(dtype=wp.int32), gate: int,
+                   cond: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), ref_b: wp.array(dtype=vec3)):
+        """ref_b[g] = the position of group g's reference particle at this build."""
+        g = wp.tid()
+        if gated(cond, flag, gate):
+            return
+        ref_b[g] = x[ref[g]]
 
     @wp.kernel(module=module)
     def cells_zero(start: wp.array(dtype=wp.int32), gate: int, cond: wp.array(dtype=wp.int32),
@@ -383,6 +425,8 @@ def make_verlet_kernels(cfg, core):
     return SimpleNamespace(
         verlet_force=verlet_force,
         verlet_check=verlet_check,
+        verlet_decide=verlet_decide,
+        verlet_ref=verlet_ref,
         verlet_fill=verlet_fill,
         verlet_done=verlet_done,
         cells_zero=cells_zero,

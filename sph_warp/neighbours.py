@@ -151,7 +151,9 @@ class CellList:
     """The Verlet list's particles binned by cell (kernels/neighbours.py `make_verlet_kernels`): cells of width
     `cell` [m] on the solver's periodic grid of `dims` cells, hashed as Warp's HashGrid hashes them; `ids` holds
     the particle ids by cell (ascending within a cell, as HashGrid's stable sort leaves them), cell c's from
-    start[c] to start[c + 1]. So a list filled from it lists the grid's pairs in the grid's order.
+    start[c] to start[c + 1], and `xc` their positions [m] in the same order (the fill's candidates, read without
+    an indirection, and the list's build positions). So a list filled from it lists the grid's pairs in the grid's
+    order.
 
     With pipeline.list_cells = m > 1 the cells are m to an axis of each grid cell (cells of 2h / m), numbered
     grid cell by grid cell: the ids are then the grid's order refined within each grid cell, so the pair passes,
@@ -234,8 +236,10 @@ class CellList:
 class VerletList:
     """The solver's Verlet list (kernels/neighbours.py `make_verlet_kernels`): the pairs of the updated-Lagrangian
     sums within R_list = (1 + skin) 2h [m], in rows of `width` pairs a particle stored by column (`counts` [n],
-    `nbr` [width, n]), rebuilt on the device (`CellList`, then the fill) in a step where some particle has moved
-    more than skin x 2h / 2 since the last build; the force passes keep the pairs within 2h. Its width starts at
+    `nbr` [width, n]), rebuilt on the device (`CellList`, then the fill) in a step where, in some bond group, a
+    particle has moved more than skin x 2h / 2 since the last build both by itself and relative to the group's
+    reference particle (kernels/neighbours.py `verlet_decide`: a body flying as a whole rebuilds for its
+    deformation only); the force passes keep the pairs within 2h. Its width starts at
     1.25 x the widest row of the first count plus 8; a step that finds a row full lists the pairs within 2h alone
     (exact for that step) and asks the host (REQUEST.NEIGHBOUR_LIST), which widens it before the next (`grow`);
     `maintain` widens it ahead, when the widest row fills 85 % of it."""
@@ -259,6 +263,14 @@ class VerletList:
             self.counts = wp.zeros(n, dtype=wp.int32)
             self.flag = wp.array([1, 0, 0], dtype=wp.int32)  # [build in this step, builds so far, list full]
             self.nbr = wp.zeros((1, 1), dtype=wp.int32)
+        # the bond groups whose motion verlet_check measures apart (the list holds pairs of one group only where
+        # the scene has contact between groups), each with a reference particle (`_choose_refs`)
+        m = solver.model
+        self.groups = (max(m.body_groups, default=0) + 1) if solver.pipeline.contact else 1
+        with wp.ScopedDevice(solver.device):
+            self.ref = wp.zeros(self.groups, dtype=wp.int32)
+            self.ref_b = wp.zeros(self.groups, dtype=solver.k.vec3)
+            self.moved = wp.zeros(2 * self.groups, dtype=wp.int32)
         self.width = 0
         self.grown = 0  # times the host widened the list after a step found it full
         self.force_every = 0  # > 0: also a build every that many steps (the bench's rebuild rate)
@@ -331,8 +343,25 @@ class VerletList:
                   outputs=[self.nbr, self.counts, sv.istate, sv.trip_ids], device=sv.device)
         self.invalidate()
 
+    def _choose_refs(self):
+        """Each group's reference particle: its updated-Lagrangian particle nearest the group's centroid at the
+        current positions (at the start of a run), so that a body moving or turning as a whole measures its motion
+        from near its centre (verlet_decide). Any particle would keep the list exact; this one rebuilds least."""
+        m = self.solver.model
+        x = self.solver.state.x.numpy()
+        ul = np.ones(self.n, dtype=bool) if m.is_total.shape[0] != self.n else m.is_total.numpy() == 0
+        g = m.group.numpy() if self.groups > 1 else np.zeros(self.n, dtype=np.int32)
+        ref = np.zeros(self.groups, dtype=np.int32)
+        for k in range(self.groups):
+            idx = np.flatnonzero(ul & (g == k))
+            if idx.size:
+                xs = x[idx].astype(np.float64)
+                ref[k] = idx[np.argmin(((xs - xs.mean(axis=0)) ** 2).sum(axis=1))]
+        self.ref.assign(ref)
+
     def allocate(self):
         """Count the pairs at the current positions and size the list; a build follows in the next step."""
+        self._choose_refs()
         self._count()
         self._allocate(self.widest)
 
@@ -343,8 +372,10 @@ class VerletList:
             wp.launch(self.k.verlet_force, dim=1, inputs=[sv.istate, int(self.force_every), sv.cond, self.flag],
                       device=sv.device)
         wp.launch(self.k.verlet_check, dim=self.n,
-                  inputs=[sv.state.x, self.cells.ids, self.cells.xc, self._real(self.half_skin2), sv.model.is_total,
-                          sv.cond, self.flag],
+                  inputs=[sv.state.x, self.cells.ids, self.cells.xc, self.ref, self.ref_b, sv.model.group,
+                          self._real(self.half_skin2), sv.model.is_total, sv.cond, self.flag],
+                  outputs=[self.moved], device=sv.device)
+        wp.launch(self.k.verlet_decide, dim=1, inputs=[self.groups, sv.cond, self.flag], outputs=[self.moved],
                   device=sv.device)
         if self.conditional and (sv.device.is_cpu or sv.device.is_capturing):
             wp.capture_if(self.flag, on_true=self._build, x=sv.state.x)
@@ -357,6 +388,8 @@ class VerletList:
         sv = self.solver
         m = sv.model
         self.cells.build(x, sv.cond, self.flag, 0)
+        wp.launch(self.k.verlet_ref, dim=self.groups, inputs=[x, self.ref, 0, sv.cond, self.flag],
+                  outputs=[self.ref_b], device=sv.device)
         for gate, radius in ((0, self.radius), (2, self.support)):
             wp.launch(self.k.verlet_fill, dim=self.n,
                       inputs=[self._real(radius), *self.cells.args(), m.is_total, m.group, self.width, gate,
@@ -390,7 +423,7 @@ class VerletList:
     def checkpoint_arrays(self):
         """The list as it is (rows, room, build positions, flags): a restart continues with the same list."""
         return {"x_b": self.positions_at_build(), "flag": self.flag.numpy(), "counts": self.counts.numpy(),
-                "nbr": self.nbr.numpy()}
+                "nbr": self.nbr.numpy(), "ref": self.ref.numpy()}
 
     def positions_at_build(self):
         """The particles' positions [m] at the last build, in the particles' order (NumPy, shape (n, 3))."""
@@ -415,3 +448,6 @@ class VerletList:
         self.flag.assign(arrays["flag"])
         # the passes' particle order and the build positions, binned again as the last build left them
         self.cells.build(wp.array(arrays["x_b"], dtype=self.solver.k.vec3, device=self.solver.device))
+        if "ref" in arrays and arrays["ref"].shape == (self.groups,):  # (checkpoints before it: chosen at the start)
+            self.ref.assign(arrays["ref"])
+        self.ref_b.assign(np.asarray(arrays["x_b"])[self.ref.numpy()])

@@ -244,6 +244,31 @@ def test_a_particle_flown_past_the_cells_range_does_not_break_a_build(cells, dev
     assert (np.delete(ref, far) - np.delete(got, far)).max() == 1  # its neighbours lost it, and only it
 
 
+def test_a_body_flying_as_a_whole_keeps_its_list_until_it_deforms(device):
+    """The list also measures a group's motion from its reference particle (kernels/neighbours.py
+    verlet_decide): a translation moves no pair closer, so a disc in free flight at 153 m/s keeps the list of its
+    first build (Verlet's criterion alone rebuilds it every 0.0325 mm: 24 times in these 0.75 mm), and once it hits
+    the wall it rebuilds for its deformation. The run equals the grid's to round-off (fp64)."""
+    text = lambda nb: disc(nb).replace("center = [0.0, 3.2e-3]", "center = [0.0, 4.4e-3]").replace(
+        "end_time = 1.2e-5", "end_time = 1.6e-5")
+    def run(nb):
+        sim = Simulation(parse_case(text(nb), "list.toml"), device=device)
+        sim.solver.advance(0.5e-5)  # 0.75 mm of flight, the disc still 0.7 mm above the wall
+        flight = sim.solver.verlet.builds if sim.solver.verlet is not None else None
+        assert np.abs(sim.solver.state.x.numpy()[:, 1]).min() > 0.5e-3
+        sim.solver.advance(1.6e-5)
+        return sim, flight, _fields(sim)
+
+    _, _, ref = run("grid")
+    sim, flight, got = run("list")
+    assert flight == 1
+    assert sim.solver.verlet.builds > 2  # the impact deforms it
+    for k in ref:
+        scale = np.abs(ref[k]).max()
+        np.testing.assert_allclose(got[k], ref[k], rtol=0.0, atol=1e-10 * scale, err_msg=k)
+    assert np.abs(ref["x"][:, 1].min()) < 0.3e-3  # it did reach the wall
+
+
 def test_list_holds_every_pair_within_its_radius(device):
     sim, _ = _run(disc("list", 0.1), device, 8.0e-6)
     _assert_complete(sim.solver.verlet, device)
