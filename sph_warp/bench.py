@@ -158,7 +158,7 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         # (the branch only where the device's graphs can take one: list_branch=False turns it off, never on)
         sim.solver.verlet.conditional = sim.solver.verlet.conditional and bool(list_branch)
     st = sim.state
-    x = st.x.numpy()
+    x = st.x.numpy().copy()  # (on the CPU a view of the state, which the steps move)
     v = np.zeros_like(x)
     v[:, 0] = 10.0 * np.sin(x[:, 1] / (n1 * 1.0e-3) * np.pi)
     st.v.assign(v)
