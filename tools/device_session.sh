@@ -77,7 +77,10 @@
 #   the positions in the cells' order timed with lease_c.sh trees, the largest N to 700^3): Nsight on the fill with
 #   its positions in the cells' order (lease_c.sh ncufill: registers, lanes active), the 5e7 total-Lagrangian head
 #   with the reference cells on an H100 (HEAD_TLP=grid lease_c.sh head_tl; measured on an H200 only), the largest N
-#   between 700^3 and 720^3 (LARGE_N=710), the whole list test file on cuda:0 (lease_c.sh tests)
+#   between 700^3 and 720^3 (LARGE_N=710), the whole list test file on cuda:0 (lease_c.sh tests). After the leases the
+#   group-relative rebuild criterion (71b12df) landed untimed and untested on a GPU: first TESTS_K='flying or
+#   without_skin or with_a_skin or branch' lease_c.sh tests, then the step's cost of its extra launch against 35cb569
+#   (mkdir old_xc && git archive 35cb569 sph_warp kernels | tar -x -C old_xc; TREES=old_xc lease_c.sh trees)
 # Older reruns:
 #   tests                  (PYTEST_ARGS="tests/test_total_lagrangian.py tests/test_elastic_dynamics.py" for the
 #                           total-Lagrangian files; the whole suite: test_render and test_dynamics ran there in session 8, the
