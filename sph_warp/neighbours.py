@@ -448,6 +448,8 @@ class VerletList:
         self.flag.assign(arrays["flag"])
         # the passes' particle order and the build positions, binned again as the last build left them
         self.cells.build(wp.array(arrays["x_b"], dtype=self.solver.k.vec3, device=self.solver.device))
-        if "ref" in arrays and arrays["ref"].shape == (self.groups,):  # (checkpoints before it: chosen at the start)
+        if "ref" in arrays and arrays["ref"].shape == (self.groups,):
             self.ref.assign(arrays["ref"])
+        else:  # a checkpoint written before the reference particles: chosen at its positions (a restart does not
+            self._choose_refs()  # initialize)
         self.ref_b.assign(np.asarray(arrays["x_b"])[self.ref.numpy()])
