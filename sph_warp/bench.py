@@ -214,7 +214,6 @@ def bench_solid(n1, device=None, steps=20, warm=3, precision="f32", kernel="cubi
         out["neighbours_per_particle"] = float(counts.mean())
         # two neighbour passes a step in every formulation (strain rate and momentum; deformation and momentum)
         out["pair_evaluations_per_s"] = 2.0 * n * out["neighbours_per_particle"] / dt
-        del counts
     if baseline is not None:
         n_naive, t_naive = baseline.run(n1, device, steps=steps, warm=warm)
         out["naive_ms_per_step"] = t_naive * 1e3
@@ -438,7 +437,8 @@ def main(args):
                           f"split_stress={split} grid_cell={cell} particle_order={order}"
                           + (f" tl_pairs={src} tl_sweep={sweep}" if form == "total_lagrangian" else "")
                           + (f" neighbours=list skin={skin} builds={r['list_builds']} list_pairs="
-                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} list_branch={int(r['list_branch'])} list_cells={nest}"
+                             f"{r['list_pairs_per_particle']:.1f} rebuild_every={every} "
+                             f"list_branch={int(r['list_branch'])} list_cells={nest}"
                              if r["neighbours"] == "list" else "")
                           + (f" max_registers={cap} packed={int(r['packed_gather'])} block_dim={bd} prefetch={pf}"
                              if form != "total_lagrangian" else f" max_registers={cap} prefetch={pf}"), flush=True)

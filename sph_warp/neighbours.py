@@ -259,15 +259,13 @@ class VerletList:
         self.radius = self.support * (1.0 + self.skin)
         self.half_skin2 = (0.5 * self.skin * self.support) ** 2
         self._real = solver.real
+        # the bond groups whose motion verlet_check measures apart (the list holds pairs of one group only where
+        # the scene has contact between groups), each with a reference particle (`_choose_refs`)
+        self.groups = (max(solver.model.body_groups, default=0) + 1) if solver.pipeline.contact else 1
         with wp.ScopedDevice(solver.device):
             self.counts = wp.zeros(n, dtype=wp.int32)
             self.flag = wp.array([1, 0, 0], dtype=wp.int32)  # [build in this step, builds so far, list full]
             self.nbr = wp.zeros((1, 1), dtype=wp.int32)
-        # the bond groups whose motion verlet_check measures apart (the list holds pairs of one group only where
-        # the scene has contact between groups), each with a reference particle (`_choose_refs`)
-        m = solver.model
-        self.groups = (max(m.body_groups, default=0) + 1) if solver.pipeline.contact else 1
-        with wp.ScopedDevice(solver.device):
             self.ref = wp.zeros(self.groups, dtype=wp.int32)
             self.ref_b = wp.zeros(self.groups, dtype=solver.k.vec3)
             self.moved = wp.zeros(2 * self.groups, dtype=wp.int32)
@@ -349,7 +347,8 @@ class VerletList:
         from near its centre (verlet_decide). Any particle would keep the list exact; this one rebuilds least."""
         m = self.solver.model
         x = self.solver.state.x.numpy()
-        ul = np.ones(self.n, dtype=bool) if m.is_total.shape[0] != self.n else m.is_total.numpy() == 0
+        # (the particles the check measures: kernels/neighbours.py `centre`)
+        ul = m.is_total.numpy() == 0 if self.solver.pipeline.mixed else np.ones(self.n, dtype=bool)
         g = m.group.numpy() if self.groups > 1 else np.zeros(self.n, dtype=np.int32)
         ref = np.zeros(self.groups, dtype=np.int32)
         for k in range(self.groups):

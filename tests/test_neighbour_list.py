@@ -129,9 +129,9 @@ def _with_pipeline(text, device, **knobs):
 def test_the_list_cells_are_a_stable_sort_by_cell(dims, nest, device):
     """The list's own cells: ids sorted by HashGrid's periodic cell of each point (ascending within a cell) and
     start[c] the first of cell c, for points that wrap around a small grid (negative coordinates too), a 2D
-    grid, 1.17e6 cells (a prefix sum over three levels of tiles), and six cells of some 80 particles each. Nested (pipeline.list_cells = 2: cells of
-    h, two to an axis of a grid cell, numbered grid cell by grid cell; the 3D mixed scene's cells), the ids are
-    HashGrid's order refined: sorted by (grid cell, cell within it)."""
+    grid, 1.17e6 cells (a prefix sum over three levels of tiles), and six cells of some 80 particles each.
+    Nested (pipeline.list_cells = 2: cells of h, two to an axis of a grid cell, numbered grid cell by grid cell;
+    the 3D mixed scene's cells), the ids are HashGrid's order refined: sorted by (grid cell, cell within it)."""
     sim = _with_pipeline(disc("list", 0.1) if nest == 1 else mixed("list", 0.1), device, list_cells=nest)
     cells = sim.solver.verlet.cells
     n, cell = cells.n, sim.solver.cell
@@ -251,6 +251,7 @@ def test_a_body_flying_as_a_whole_keeps_its_list_until_it_deforms(device):
     the wall it rebuilds for its deformation. The run equals the grid's to round-off (fp64)."""
     text = lambda nb: disc(nb).replace("center = [0.0, 3.2e-3]", "center = [0.0, 4.4e-3]").replace(
         "end_time = 1.2e-5", "end_time = 1.6e-5")
+
     def run(nb):
         sim = Simulation(parse_case(text(nb), "list.toml"), device=device)
         sim.solver.advance(0.5e-5)  # 0.75 mm of flight, the disc still 0.7 mm above the wall
